@@ -632,6 +632,8 @@ def build_scene(
         "creek_depth_m": depth,
         "span_m": span,
         "pier_x_m": pier_xs,
+        "pier_type": "wall" if slab else "columns",
+        "pier_wall_thickness_m": p.get("pier_wall_thickness_m", 0.0),
         "column_y_m": column_ys,
         "girder_y_m": girder_ys,
         "girder_width_m": p.get("girder_width_m", 0.0),

@@ -14,9 +14,13 @@ deck at the gimbal's 25-30 deg limit, high overlap):
     end): they tie the side passes to the under-deck views, which share few surfaces
     with them.
 ``across``
-    A pass over the deck from one side to the other, looking down and forward.
+    A pass from a high station of the side just flown in to the parapet, rising and
+    steepening from 32 to 50 deg down, looking across the deck.
 ``under``
-    Upward views (25-29 deg) under the deck, looking along the axis.
+    Upward views (25-29 deg) under the deck, looking along the axis: abutment to
+    abutment under column piers, within the middle span between pier walls (a wall
+    blocks the view from one span to the next, so views in different spans would not
+    overlap).
 
 Every pose is jittered (position, heading, pitch, a little roll), and each date flies a
 slightly different path (shifted stations, standoff and heights, the other side first).
@@ -112,8 +116,18 @@ class Shot:
     under_deck: bool
 
 
-def _allocate(n: int) -> dict[str, int]:
+def _allocate(n: int, *, walls: bool = False) -> dict[str, int]:
+    """Photos per pass. Between pier walls the under-deck stretch is one span, which is
+    reached through longer transitions (more, smaller turns)."""
     weights = {"side-R": 0.26, "side-L": 0.26, "under": 0.22, "across": 0.13, "transition": 0.13}
+    if walls:
+        weights = {
+            "side-R": 0.26,
+            "side-L": 0.26,
+            "under": 0.14,
+            "across": 0.13,
+            "transition": 0.21,
+        }
     if n < 14:
         weights = {"side-R": 0.38, "side-L": 0.38, "under": 0.24}
     raw = {k: w * n for k, w in weights.items()}
@@ -151,7 +165,8 @@ def plan_flight(
     x0, x1, hw = lay["x0_m"], lay["x1_m"], lay["half_width_m"]
     z_top, z_sof = lay["z_top_m"], lay["z_soffit_m"]
     xb0, xb1 = lay["abutment_back_x_m"]
-    counts = _allocate(options.n_images)
+    walls = lay.get("pier_type") == "wall" and bool(lay.get("pier_x_m"))
+    counts = _allocate(options.n_images, walls=walls)
     fov_w = intr.width_px / intr.focal_px  # footprint width per metre of distance
     x_lo, x_hi = xb0 - 1.0, xb1 + 1.0
     n_side = max(counts["side-R"], counts["side-L"], 2)
@@ -163,7 +178,7 @@ def plan_flight(
     phase = float(rng.uniform(-0.35, 0.35)) * spacing
     dz = float(rng.uniform(-0.3, 0.3))
     z_low = max(z_sof - 0.9 + dz, 2.0)
-    z_high = z_top + lay["parapet_height_m"] + 2.5 + dz
+    z_high = z_top + lay["parapet_height_m"] + 4.0 + dz
     y_face = hw  # parapet outer face
 
     # (pass, position, look direction (bridge frame), pitch in degrees or None: from the
@@ -179,7 +194,7 @@ def plan_flight(
             z = z_low if low else z_high
             # the high row looks down enough to see the deck top, which ties it to the
             # pass across the deck
-            pitch = 3.0 if low else -24.0
+            pitch = 3.0 if low else -32.0
             plan.append(
                 (name, np.array([x, sgn * (y_face + standoff), z]), np.array([0, -sgn, 0.0]), pitch)
             )
@@ -187,30 +202,39 @@ def plan_flight(
     xf0, xf1 = lay["abutment_front_x_m"]
 
     def transition(sgn_y: float, end: int, n: int) -> None:
-        """From outside side ``sgn_y`` in front of abutment ``end``, turning to look under
-        the deck along the axis (reversed: the way out at the far end)."""
-        xf = (xf0, xf1)[end]
-        sx = 1.0 if end == 0 else -1.0  # toward the span
+        """A continuous path from the low row of side ``sgn_y`` to the under-deck line near
+        abutment ``end``: position, heading and pitch blend step by step from a side photo
+        (looking across the bridge, 3 deg up) to an under-deck one (along the axis, 27 deg
+        up). Reversed at the far end: the way out."""
+        # the under-deck photos all look along +x; so does the transition's last step
+        if end == 0:
+            x_side, x_deck = sa + max(1.5 * g, 1.0), sa + max(3.0 * g, 1.3)
+        else:
+            x_side, x_deck = sb - max(4.5 * g, 1.6), sb - max(6.0 * g, 2.0)
         pts = []
         for k in range(n):
-            f = (k + 1) / (n + 1) if n > 1 else 0.5
-            y = sgn_y * (hw + 4.0 - f * (hw + 3.0))
-            p = np.array([xf + sx * (2.5 + 1.5 * f), y, z_sof - 1.4 - 1.4 * f + dz])
-            target = np.array([xf + sx * (6.0 + 6.0 * f), sgn_y * (hw - 1.0) * (1 - f), z_sof])
-            d = target - p
-            pts.append(("transition", p, d / np.linalg.norm(d), None))
+            f = (k + 1) / (n + 1)
+            y = sgn_y * (hw + standoff) * (1 - f) + y_under * f
+            z = z_low * (1 - f) + z_under * f
+            heading = math.radians(90.0 * f)  # 0: across the bridge, 90: along the axis
+            look = np.array([math.sin(heading), -sgn_y * math.cos(heading), 0.0])
+            pos = np.array([x_side + (x_deck - x_side) * f, y, z])
+            pts.append(("transition", pos, look, 3.0 + 24.0 * f))
         if end == 1:
             pts.reverse()  # leaving the underside
         plan.extend(pts)
 
-    def across(n: int) -> None:
-        # from outside the first side's parapet over the deck, looking 42 deg down and
-        # forward (the view centre is about 6.5 m ahead)
-        ys = np.linspace(-(hw + 6.0), hw - 4.0, n)
+    def across(sgn_y: float, n: int) -> None:
+        """Across the deck from a high-row station of side ``sgn_y``: the first photo is a
+        side photo (same height and pitch), the next ones move in to just outside the
+        parapet, higher and steeper (to 50 deg down), looking across the deck."""
         xa = x0 + (x1 - x0) * float(rng.uniform(0.3, 0.45))
-        for y in ys:
+        for k in range(n):
+            f = k / max(n - 1, 1)
+            y = sgn_y * ((hw + standoff) * (1 - f) + (hw + 1.0) * f)
+            z = z_high * (1 - f) + (z_top + 6.5 + dz) * f
             plan.append(
-                ("across", np.array([xa, y, z_top + 6.0 + dz]), np.array([0, 1.0, 0]), -42.0)
+                ("across", np.array([xa, y, z]), np.array([0, -sgn_y, 0.0]), -32.0 - 18.0 * f)
             )
 
     # the under-deck line runs mid-bay between two girders (never in a girder's plane),
@@ -219,13 +243,31 @@ def plan_flight(
     girders = lay.get("girder_y_m") or []
     bays = [0.5 * (girders[i] + girders[i + 1]) for i in range(len(girders) - 1)] or [0.0]
     y_under = max(bays, key=lambda y: (min((abs(y - c) for c in cols), default=0.0), -abs(y)))
+    z_under = 1.8 + dz
+    # the stretch flown under the deck: abutment to abutment under column piers; one span
+    # (the middle one) between pier walls, which block the view from span to span
+    sa, sb = xf0, xf1
+    piers = lay.get("pier_x_m") or []
+    if walls:
+        k = len(piers) // 2
+        edges = [xf0, *piers, xf1]
+        half_t = 0.5 * lay.get("pier_wall_thickness_m", 0.0)
+        sa = edges[k] + (half_t if k > 0 else 0.0)
+        sb = edges[k + 1] - (half_t if k + 1 < len(edges) - 1 else 0.0)
+    g = min(1.0, (sb - sa) / 20.0)  # shorter stretches, proportionally closer stations
 
-    def under(n: int) -> None:
-        xs = np.linspace(xf0 + 4.0, xf1 - 5.0, n) + phase * 0.3
+    def under(n: int, exit_side: float) -> None:
+        # between pier walls look 35 deg off the axis toward the exit side: the views then
+        # see out past the deck edge, toward the transition back out
+        under_look = np.array([1.0, 0.0, 0.0])
+        if walls:
+            a_off = math.radians(35.0)
+            under_look = np.array([math.cos(a_off), exit_side * math.sin(a_off), 0.0])
+        xs = np.linspace(sa + max(4.5 * g, 1.6), sb - max(5.0 * g, 1.8), n) + phase * 0.3 * g
         for i, x in enumerate(xs):
             y = y_under + (0.15 if i % 2 else -0.15)
             pitch = float(rng.uniform(25.0, min(29.0, max_upward_pitch_deg)))
-            plan.append(("under", np.array([x, y, 1.8 + dz]), np.array([1.0, 0, 0]), pitch))
+            plan.append(("under", np.array([x, y, z_under]), under_look, pitch))
 
     first_right = date_index % 2 == 0
     order = ["side-R", "side-L"] if first_right else ["side-L", "side-R"]
@@ -234,11 +276,11 @@ def plan_flight(
     side(order[0], s0, False, counts[order[0]])
     side(order[1], -s0, True, counts[order[1]])
     if counts.get("across", 0):
-        across(counts["across"])
+        across(-s0, counts["across"])  # from the side just flown
     # into the underside from the first side at the near end, out to the other side at
     # the far end
     transition(s0, 0, (n_tr + 1) // 2)
-    under(counts["under"])
+    under(counts["under"], -s0)
     transition(-s0, 1, n_tr // 2)
 
     R_wb = scene.bridge_from_world.T  # world_from_bridge

@@ -196,9 +196,24 @@ def cast_pinhole(
     c3 = np.where(tri[:, None], p0c + e2c, p0c + e1c + e2c)
     corners = np.stack([p0c, p0c + e1c, c3, p0c + e2c], axis=1)  # (k, 4, 3)
 
+    # vectorised frustum culling: drop primitives wholly behind the camera or wholly to
+    # one side of the (undistorted) field of view before the per-primitive loop
+    zc = corners[:, :, 2]
+    front = zc > near_m
+    zs = np.where(front, zc, 1.0)
+    xs = corners[:, :, 0] / zs
+    ys = corners[:, :, 1] / zs
+    # only primitives with every corner in front can be judged from their corners
+    outside = front.all(axis=1) & (
+        (xs.max(axis=1) < g.x_lo)
+        | (xs.min(axis=1) > g.x_hi)
+        | (ys.max(axis=1) < g.y_lo)
+        | (ys.min(axis=1) > g.y_hi)
+    )
+    todo = np.flatnonzero(front.any(axis=1) & ~outside)
     depth = np.full((H, W), np.inf, dtype=np.float32)
     surface = np.full((H, W), -1, dtype=np.int32)
-    for k in range(len(keep)):
+    for k in todo.tolist():
         z = corners[k, :, 2]
         if z.max() < near_m:
             continue

@@ -357,6 +357,15 @@ def _tone_lut() -> np.ndarray:
 _LUT = _tone_lut()
 
 
+def _texture_offsets_m(surface_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-surface shift (metres) of the material texture: a low-discrepancy sequence of
+    the surface index (golden-ratio multiples), so no two surfaces share a tile region."""
+    k = np.asarray(surface_ids, dtype=np.float64) + 1.0
+    off_u = np.mod(k * 0.6180339887498949, 1.0) * 997.0
+    off_v = np.mod(k * 0.7548776662466927, 1.0) * 991.0
+    return off_u.astype(np.float32), off_v.astype(np.float32)
+
+
 def render_image(
     ctx: RenderContext,
     R: np.ndarray,
@@ -410,9 +419,7 @@ def render_image(
     u = np.empty(N, np.float32)
     v = np.empty(N, np.float32)
     cos_inc = np.empty(N, np.float32)
-    nz = np.empty(N, np.float32)
     ndl = np.empty(N, np.float32)
-    n_cam = np.empty((3, N), np.float32)  # surface normals in the camera frame
     sun = ctx.lighting.sun_dir_world
     for s, a, c in zip(group_surf.tolist(), starts.tolist(), counts.tolist(), strict=True):
         b = a + c
@@ -437,9 +444,7 @@ def render_image(
         )
         dn = (xx * np.float32(nc[0]) + yy * np.float32(nc[1]) + zz * np.float32(nc[2])) / zz
         cos_inc[a:b] = np.abs(dn) / ray_len[a:b]
-        nz[a:b] = srf.normal_world[2]
         ndl[a:b] = max(float(srf.normal_world @ sun), 0.0)
-        n_cam[:, a:b] = nc.astype(np.float32)[:, None]
     # footprint for the mip level: the geometric mean of the footprint's two axes (1 and
     # 1/cos), a compromise between blur and aliasing on surfaces seen at grazing angles
     fp = z * ray_len / np.float32(intr.focal_px) / np.sqrt(np.maximum(cos_inc, np.float32(0.05)))
@@ -454,7 +459,11 @@ def render_image(
         a = int(starts[gsel[0]])
         b = int(starts[gsel[-1]] + counts[gsel[-1]])
         m = MATERIALS[ctx.material_names[mi]]
-        uu, vv = u[a:b], v[a:b]
+        # each surface samples its own region of the material's tiles: same-sized
+        # surfaces (girders side by side, columns) would otherwise look identical
+        off_u, off_v = _texture_offsets_m(group_surf[gsel])
+        uu = u[a:b] + np.repeat(off_u, counts[gsel])
+        vv = v[a:b] + np.repeat(off_v, counts[gsel])
         if m.flows:
             uu = uu + np.float32(0.35 * shot.time_s)
             vv = vv + np.float32(0.11 * shot.time_s)
@@ -504,80 +513,82 @@ def render_image(
     # ---- light
     lt = ctx.lighting
     rel0 = C - lt.map_origin_world
+    normals_w = np.array([scene.surfaces[s].normal_world for s in group_surf.tolist()])
 
-    def map_coords(axes, texel, size, xs, ys, zs) -> list[np.ndarray]:
-        """Texel coordinates (and depth along the rays) of hit points in a light map."""
+    def map_coords(axes, texel, size, offset_m, sel=None) -> list[np.ndarray]:
+        """Texel coordinates (and depth along the rays) of hit points in a light map.
+
+        The points are looked up ``offset_m`` out along their surface normal ("normal
+        offset"): no self-shadowing acne, and faces at the edge of an occluder's footprint
+        do not flicker between covered and open from one map texel to the next. Along a
+        map axis the offset is a per-surface constant.
+        """
+        xs, ys, zs = (xc, yc, z) if sel is None else (xc[sel], yc[sel], z[sel])
         out = []
         for k, ax_w in enumerate(axes):
             ac = (R @ ax_w).astype(np.float32)
-            val = np.float32(rel0 @ ax_w) + xs * ac[0] + ys * ac[1] + zs * ac[2]
+            per_surface = np.repeat((offset_m * (normals_w @ ax_w)).astype(np.float32), counts)
+            if sel is not None:
+                per_surface = per_surface[sel]
+            val = xs * ac[0] + ys * ac[1] + zs * ac[2] + per_surface + np.float32(rel0 @ ax_w)
             if k < 2:
                 val = val * np.float32(1.0 / texel) + np.float32(size / 2 - 0.5)
             out.append(val)
         return out
 
-    # light maps are looked up a little way out along the surface normal ("normal offset"):
-    # no self-shadowing acne, and faces at the edge of an occluder's footprint do not flicker
-    # between covered and open from one map texel to the next
     lit = np.zeros(N, dtype=np.float32)
-    need = np.flatnonzero(ndl > 0)
-    if len(need):
+    sunlit = ndl > 0
+    n_sun = int(np.count_nonzero(sunlit))
+    if n_sun:
+        # mostly sunlit: skip the gathers and look every pixel up
+        need = None if n_sun > 0.6 * N else np.flatnonzero(sunlit)
         size_s = lt.shadow_depth.shape[0]
-        off = np.float32(1.5 * lt.shadow_texel_m)
         sx, sy, sd = map_coords(
-            lt.shadow_axes,
-            lt.shadow_texel_m,
-            size_s,
-            xc[need] + off * n_cam[0, need],
-            yc[need] + off * n_cam[1, need],
-            z[need] + off * n_cam[2, need],
+            lt.shadow_axes, lt.shadow_texel_m, size_s, 1.5 * lt.shadow_texel_m, need
         )
-        nd = ndl[need]
-        bias = 0.03 + 2.0 * lt.shadow_texel_m * np.sqrt(np.clip(1 - nd * nd, 0, 1)) / np.maximum(
+        nd = ndl if need is None else ndl[need]
+        sd -= 0.03 + 2.0 * lt.shadow_texel_m * np.sqrt(np.clip(1 - nd * nd, 0, 1)) / np.maximum(
             nd, 0.2
         )
-        acc = np.zeros(len(need), np.float32)
-        for ox, oy in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)):
+        # two diagonal percentage-closer taps: soft enough at 4-5 cm texels
+        acc = np.zeros(len(sd), np.float32)
+        for o in (-0.5, 0.5):
             occ = remap_flat(
                 lt.shadow_depth,
-                sx + np.float32(ox),
-                sy + np.float32(oy),
+                sx + np.float32(o),
+                sy + np.float32(o),
                 nearest=True,
                 border=cv2.BORDER_CONSTANT,
                 border_value=1e9,
             )
-            acc += sd <= occ + bias
-        lit[need] = 0.25 * acc
+            acc += sd <= occ
+        if need is None:
+            lit = np.where(sunlit, np.float32(0.5) * acc, np.float32(0.0))
+        else:
+            lit[need] = 0.5 * acc
     size_c = lt.cover_height_m.shape[0]
-    off = np.float32(1.5 * lt.cover_texel_m)
-    cxm, cym, cd = map_coords(
-        lt.cover_axes,
-        lt.cover_texel_m,
-        size_c,
-        xc + off * n_cam[0],
-        yc + off * n_cam[1],
-        z + off * n_cam[2],
-    )
+    cxm, cym, cd = map_coords(lt.cover_axes, lt.cover_texel_m, size_c, 1.5 * lt.cover_texel_m)
     over_h = remap_flat(
         lt.cover_height_m, cxm, cym, nearest=True, border=cv2.BORDER_CONSTANT, border_value=-1e9
     )
     frac = remap_flat(lt.cover_fraction, cxm, cym)
-    zw = np.float32(lt.map_origin_world[2]) - cd  # cover rays travel along -z
-    ao = 1.0 - 0.78 * frac * (zw < over_h - 0.08)
-    sky_f = (0.5 + 0.5 * nz) * ao
+    # cover rays travel along -z: the point is covered where it is lower than the first
+    # surface seen from above
+    covered = (np.float32(lt.map_origin_world[2] + 0.08) - cd) < over_h
+    ao = 1.0 - 0.78 * frac * covered
     sun_level = float(lt.sun_rgb.mean()) * max(math.sin(math.radians(lt.sun_elevation_deg)), 0.1)
-    bounce = (
-        (0.5 - 0.5 * nz)
-        * np.float32(0.3 * (sun_level + float(lt.sky_rgb.mean())))
-        * (0.45 + 0.55 * ao)
-    )
+    k_b = 0.3 * (sun_level + float(lt.sky_rgb.mean()))
+    nz_g = normals_w[:, 2] if len(normals_w) else np.zeros(0)
+    sky_f = np.repeat((0.5 + 0.5 * nz_g).astype(np.float32), counts) * ao
+    bounce = np.repeat(((0.5 - 0.5 * nz_g) * k_b).astype(np.float32), counts) * (0.45 + 0.55 * ao)
     direct = ndl * lit
-    radiance = np.empty((N, 3), dtype=np.float32)
     bounce_rgb = (0.95, 0.97, 0.85)
+    light = np.empty((3, N), dtype=np.float32)  # per channel, contiguous (faster than (N, 3))
     for ch in range(3):
-        radiance[:, ch] = albedo[:, ch] * (
-            direct * lt.sun_rgb[ch] + sky_f * lt.sky_rgb[ch] + bounce * np.float32(bounce_rgb[ch])
-        )
+        np.multiply(direct, lt.sun_rgb[ch], out=light[ch])
+        light[ch] += sky_f * lt.sky_rgb[ch]
+        light[ch] += bounce * np.float32(bounce_rgb[ch])
+    radiance = albedo * light.T
     if "water" in ctx.material_names:
         wi = ctx.material_names.index("water")
         gsel = np.flatnonzero(mat_of_group == wi)
@@ -617,28 +628,30 @@ def render_image(
     lum = radiance[::step] @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
     med = float(np.median(lum)) if len(lum) else 0.2
     gain = float(np.clip(0.17 / max(med, 1e-4), 0.25, 16.0)) * 2.0**shot.ev_offset
-    img *= (np.float32(gain) * _vignette(intr, ctx.sensor.vignetting))[..., None]
+    # exposure, vignetting and the tone curve's 12-bit input scale in one multiply
+    q_scale = np.float32(4095 / 1.6)
+    img *= (np.float32(gain) * q_scale * _vignette(intr, ctx.sensor.vignetting))[..., None]
     if shot.blur_sigma_px > 0.05:
         img = cv2.GaussianBlur(img, (0, 0), shot.blur_sigma_px)
     k = ctx.sensor.noise
     if k > 0:
         rng = np.random.default_rng(shot.noise_seed)
         iso = max(1.0, gain / 2.0)
-        # shot + read noise, its level from the luminance (the same for the three channels)
+        # shot + read noise (in 12-bit units), its level from the green channel
         luma = img[..., 1]
         sigma = np.sqrt(
-            np.maximum(luma, 0) * np.float32(0.0006 * iso * k * k)
-            + np.float32((0.0025 * iso * k) ** 2)
-        )
+            np.maximum(luma, 0) * np.float32(0.0006 * iso * k * k * q_scale)
+            + np.float32((0.0025 * iso * k * q_scale) ** 2)
+        ) * np.float32(1.0 / 104.51)
         # triangular noise of unit variance from two random bytes: cheaper than normals
         b = np.frombuffer(rng.bytes(2 * img.size), dtype=np.uint8).reshape(2, *img.shape)
         noise = b[0].astype(np.float32)
         noise += b[1]
         noise -= np.float32(255.0)
-        noise *= sigma[..., None] * np.float32(1.0 / 104.51)
+        noise *= sigma[..., None]
         img += noise
-    q = np.clip(img * np.float32(4095 / 1.6), 0, 4095).astype(np.uint16)
-    rgb = _LUT[q]
+    np.clip(img, 0, 4095, out=img)
+    rgb = _LUT[img.astype(np.uint16)]
     clock("camera")
 
     elem_px: dict[str, int] = {}

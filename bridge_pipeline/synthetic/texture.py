@@ -226,6 +226,7 @@ class Layer:
     aspect: float = 1.0
     target: str = "tone"  # "tone" multiplies brightness, "mix" blends the two colours
     mip: bool = True  # False for smooth (low-pass) tiles: level 0 only, cheaper
+    angle_deg: float = 0.0  # the tile's lattice rotated in the surface plane
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,13 +244,20 @@ class Material:
 # Layer periods are chosen incommensurate (tile size x texel), and rotated, so sums do not
 # repeat within a bridge.
 MATERIALS: dict[str, Material] = {
+    # Concrete: at the centimetre and millimetre scales (where SIFT finds its keypoints)
+    # two different tiles each, with incommensurate periods and rotated lattices. One tile
+    # per scale repeats every 2-10 m along a girder, and a shifted copy of a textured plane
+    # is a valid homography: two-view verification accepts such matches and the model
+    # folds onto itself.
     "concrete": Material(
         color_a=(0.42, 0.41, 0.38),
         color_b=(0.50, 0.49, 0.47),
         layers=(
-            Layer("blotch", 0.0087, 0.55, 1.09, "mix", mip=False),
-            Layer("concrete_mid", 0.0097, 1.0, 1.07),
-            Layer("concrete_fine", 0.0021, 1.0),
+            Layer("blotch", 0.0087, 0.55, 1.09, "mix", mip=False, angle_deg=11.0),
+            Layer("concrete_mid", 0.0097, 0.72, 1.07),
+            Layer("concrete_mid2", 0.0131, 0.72, 0.96, angle_deg=37.0),
+            Layer("concrete_fine", 0.0021, 0.72),
+            Layer("concrete_fine2", 0.0029, 0.72, 1.04, angle_deg=-29.0),
         ),
         stain_amplitude=0.16,
     ),
@@ -257,9 +265,11 @@ MATERIALS: dict[str, Material] = {
         color_a=(0.36, 0.35, 0.33),
         color_b=(0.45, 0.44, 0.41),
         layers=(
-            Layer("blotch", 0.011, 0.5, 0.93, "mix", mip=False),
-            Layer("concrete_mid", 0.0113, 1.0, 0.94),
-            Layer("concrete_fine", 0.0026, 0.9, 1.07),
+            Layer("blotch", 0.011, 0.5, 0.93, "mix", mip=False, angle_deg=-13.0),
+            Layer("concrete_mid", 0.0113, 0.72, 0.94, angle_deg=23.0),
+            Layer("concrete_mid2", 0.0083, 0.72, 1.05, angle_deg=-41.0),
+            Layer("concrete_fine", 0.0026, 0.65, 1.07, angle_deg=17.0),
+            Layer("concrete_fine2", 0.0019, 0.65, 0.95, angle_deg=-53.0),
         ),
         stain_amplitude=0.2,
     ),
@@ -372,10 +382,21 @@ def build_texture_bank(rng: np.random.Generator, *, tile_px: int = 1024) -> Text
     dark = _periodic_spots(rng, n, density=0.006, radius_px=(0.7, 2.6))
     light = _periodic_spots(rng, n, density=0.004, radius_px=(0.7, 2.2))
     concrete_mid = 0.17 * mid_noise - 0.32 * dark + 0.22 * light
+    # second, independent tiles at both scales (see MATERIALS["concrete"])
+    fine2 = 0.12 * periodic_noise(rng, n, beta=1.3, f_lo=2.0) - 0.45 * _periodic_spots(
+        rng, n, density=0.004, radius_px=(0.6, 3.0)
+    )
+    mid2 = (
+        0.17 * periodic_noise(rng, n, beta=1.2, f_lo=3.0)
+        - 0.32 * _periodic_spots(rng, n, density=0.006, radius_px=(0.7, 2.6))
+        + 0.22 * _periodic_spots(rng, n, density=0.004, radius_px=(0.7, 2.2))
+    )
     return TextureBank(
         {
             "concrete_fine": Mip.build(concrete_fine),
+            "concrete_fine2": Mip.build(fine2),
             "concrete_mid": Mip.build(_blur_periodic(concrete_mid, 0.6)),
+            "concrete_mid2": Mip.build(_blur_periodic(mid2, 0.6)),
             "blotch": Mip.build(blotch),
             "paste": Mip.build(paste),
             "paste2": Mip.build(paste2),
@@ -404,15 +425,18 @@ def material_albedo(
         mip = bank.tiles[layer.tile]
         inv_u = np.float32(1.0 / layer.texel_m)
         inv_v = np.float32(1.0 / (layer.texel_m * layer.aspect))
+        if layer.angle_deg:
+            c, s = math.cos(math.radians(layer.angle_deg)), math.sin(math.radians(layer.angle_deg))
+            tu = u_m * np.float32(c * inv_u) - v_m * np.float32(s * inv_u)
+            tv = u_m * np.float32(s * inv_v) + v_m * np.float32(c * inv_v)
+        else:
+            tu, tv = u_m * inv_u, v_m * inv_v
         if layer.mip:
             lf = log_fp - np.float32(math.log2(layer.texel_m * math.sqrt(layer.aspect)))
-            val = sample_mip(mip, u_m * inv_u, v_m * inv_v, lf)
+            val = sample_mip(mip, tu, tv, lf)
         else:  # cv2 wraps coordinates itself on a single level
             val = remap_flat(
-                mip.levels[0],
-                u_m * inv_u - np.float32(0.5),
-                v_m * inv_v - np.float32(0.5),
-                border=cv2.BORDER_WRAP,
+                mip.levels[0], tu - np.float32(0.5), tv - np.float32(0.5), border=cv2.BORDER_WRAP
             )
         if layer.target == "mix":
             mix += np.float32(layer.amplitude * 0.5) * val
