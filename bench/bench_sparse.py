@@ -16,8 +16,10 @@ Rows (each one call of ``bridge_pipeline.reconstruction.run_sparse``, as the ass
 - Synthetic flights (``bridge_pipeline.synthetic``, the default sample's bridge) of N and
   2N images: registered images, scale error and camera-centre error of the georeferenced
   model against the true cameras (GPS alone, and with six GCPs made from the truth:
-  upward ground/deck points seen in >= 3 images, 0.5 px click noise), and the N vs 2N
-  time ratio with GPS pairing (linear cost: ratio about 2).
+  upward ground/deck points seen in >= 3 images, 0.5 px click noise), the verified pairs
+  that contradict the true epipolar geometry (an input diagnostic), and the N vs 2N
+  CPU-time ratio with GPS pairing (linear cost: about 2; CPU seconds of all threads, so
+  that other jobs on a shared machine do not distort it).
 
     .venv/bin/python bench/bench_sparse.py [--only fountain,entry,lund,synthetic]
         [--variants known-K] [--synthetic-sizes 30,60]
@@ -106,6 +108,14 @@ def score_against_gt(stage_dir: Path, gt: dict[str, dict]) -> dict:
         "median_rotation_error_deg": float(np.median(rot_err)),
         "max_rotation_error_deg": float(np.max(rot_err)),
     }
+
+
+class Rows(list):
+    """Rows, each also printed as one JSON line when added (a long run keeps its figures)."""
+
+    def append(self, row: dict) -> None:
+        super().append(row)
+        print("row: " + json.dumps(row, default=str), flush=True)
 
 
 def run_row(images_dir, names, config, **kw) -> tuple[object, Path, float]:
@@ -343,7 +353,52 @@ def score_synthetic(stage_dir: Path, upload: Path) -> dict:
     }
 
 
-def bench_synthetic(config: SparseConfig, rows: list[dict], sizes: list[int]) -> None:
+def count_false_pairs(db_path: Path, upload: Path, *, max_error_px: float = 4.0) -> str:
+    """Verified pairs whose inliers mostly violate the TRUE epipolar geometry ("k/n").
+
+    A diagnostic of the input, not of the pipeline: repeated texture makes SIFT match one
+    element to another, and such pairs pass two-view verification.
+    """
+    import pycolmap
+
+    truth = {c["name"]: c for c in json.loads((upload / "_truth" / "cameras.json").read_text())}
+    db = pycolmap.Database.open(db_path)
+    try:
+        images = {im.image_id: im.name for im in db.read_all_images()}
+        cam = db.read_all_cameras()[0]
+        focal = float(np.mean([cam.focal_length_x, cam.focal_length_y]))
+        pair_ids, geoms = db.read_two_view_geometries()
+        false = total = 0
+        for pair_id, geom in zip(pair_ids, geoms, strict=True):
+            m = geom.inlier_matches
+            if len(m) < 15:
+                continue
+            a, b = pycolmap.pair_id_to_image_pair(pair_id)
+            pa = truth[images[a]]["cam_from_world"]
+            pb = truth[images[b]]["cam_from_world"]
+            ra, ta = np.array(pa["rotation_matrix"]).reshape(3, 3), np.array(pa["translation"])
+            rb, tb = np.array(pb["rotation_matrix"]).reshape(3, 3), np.array(pb["translation"])
+            r = rb @ ra.T
+            t = tb - r @ ta
+            e = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ r
+            xa = cam.cam_from_img(db.read_keypoints(a)[m[:, 0], :2])
+            xb = cam.cam_from_img(db.read_keypoints(b)[m[:, 1], :2])
+            xa = np.column_stack([xa, np.ones(len(xa))])
+            xb = np.column_stack([xb, np.ones(len(xb))])
+            ex, etx = xa @ e.T, xb @ e
+            num = np.sum(xb * ex, axis=1) ** 2
+            den = ex[:, 0] ** 2 + ex[:, 1] ** 2 + etx[:, 0] ** 2 + etx[:, 1] ** 2
+            sampson_px = np.sqrt(num / np.maximum(den, 1e-30)) * focal
+            total += 1
+            false += int(np.mean(sampson_px < max_error_px) < 0.5)
+        return f"{false}/{total}"
+    finally:
+        db.close()
+
+
+def bench_synthetic(
+    config: SparseConfig, rows: list[dict], sizes: list[int], *, with_gcps: bool = True
+) -> None:
     try:
         from bridge_pipeline.synthetic import generate, sample_config
     except ImportError as exc:  # the generator is optional for this bench
@@ -357,12 +412,16 @@ def bench_synthetic(config: SparseConfig, rows: list[dict], sizes: list[int]) ->
     for n in sizes:
         print(f"... synthetic: generating {n} images", flush=True)
         cfg = sample_config(bridge_id=f"BENCH-{n:04d}", dates=("2025-09-16",), n_images=n)
-        upload = generate(cfg, landing)[0]
+        try:
+            upload = generate(cfg, landing)[0]
+        except Exception as exc:  # the generator is another team's moving code
+            rows.append({"set": f"synthetic-{n}", "error": f"generator failed: {exc!r}"})
+            continue
         names = sorted(p.name for p in upload.iterdir() if p.suffix.lower() == ".jpg")
         catalogue = build_catalogue(upload, names).catalogue
         flight = read_flight_json(upload / "flight.json")
         variants = [("GPS", None)]
-        if n == sizes[0]:
+        if with_gcps and n == sizes[0]:
             gcps = upload.parent / f"gcps-{n}.csv"
             if make_gcps_csv(upload, gcps):
                 variants.append(("GPS + GCPs", gcps))
@@ -376,13 +435,14 @@ def bench_synthetic(config: SparseConfig, rows: list[dict], sizes: list[int]) ->
                 rows.append({"set": f"synthetic-{n}", "variant": label, "error": str(exc)})
                 continue
             if gcps_csv is None:
-                times[n] = secs
+                times[n] = result.timings_s["cpu_total_s"]
             rows.append(
                 {
                     "set": f"synthetic-{n}",
                     "variant": label,
                     "registered": f"{result.n_registered}/{result.n_images}",
                     **score_synthetic(out, upload),
+                    "false_pairs": count_false_pairs(out / "database.db", upload),
                     "gps_rms_h_m": result.gps_rms_horizontal_m,
                     "gps_rms_v_m": result.gps_rms_vertical_m,
                     "gps_outliers": result.gps_n_outliers,
@@ -393,6 +453,7 @@ def bench_synthetic(config: SparseConfig, rows: list[dict], sizes: list[int]) ->
                     "mapper": result.mapper,
                     "pairing": result.pairing,
                     "time_s": secs,
+                    "cpu_s": result.timings_s.get("cpu_total_s"),
                     "features_s": result.timings_s.get("features_s"),
                     "matching_s": result.timings_s.get("matching_s"),
                     "mapping_s": result.timings_s.get("mapping_s"),
@@ -404,8 +465,8 @@ def bench_synthetic(config: SparseConfig, rows: list[dict], sizes: list[int]) ->
         rows.append(
             {
                 "set": f"synthetic {a} vs {b}",
-                "variant": "time ratio (GPS pairing)",
-                "time_s": times[b] / times[a],
+                "variant": "CPU-time ratio (GPS pairing)",
+                "cpu_s": times[b] / times[a],
             }
         )
     shutil.rmtree(landing, ignore_errors=True)
@@ -442,6 +503,7 @@ def main() -> int:
         default="30,60",
         help="images per synthetic flight: N,2N (the cost ratio is reported)",
     )
+    ap.add_argument("--no-gcps", action="store_true", help="synthetic: skip the GCP row")
     ap.add_argument(
         "--variants",
         default="",
@@ -458,7 +520,7 @@ def main() -> int:
         return 2
     config = SparseConfig(name="bench", max_image_size_px=args.max_image_size)
     only = {s.strip() for s in args.only.split(",") if s.strip()}
-    rows: list[dict] = []
+    rows: list[dict] = Rows()
     variants = {v.strip() for v in args.variants.split(",") if v.strip()} or None
     if "fountain" in only:
         bench_strecha("fountain-P11", config, rows, variants)
@@ -468,7 +530,7 @@ def main() -> int:
         bench_lund(config, rows)
     if "synthetic" in only:
         sizes = [int(v) for v in args.synthetic_sizes.split(",")]
-        bench_synthetic(config, rows, sizes)
+        bench_synthetic(config, rows, sizes, with_gcps=not args.no_gcps)
     print(f"\nsparse reconstruction, max_image_size_px={config.max_image_size_px}")
     print_table(rows)
     if args.json:

@@ -44,15 +44,17 @@ class CheckThresholds:
     horizontally, so a residual RMS above 5 m means bad fixes or a distorted model.
     ``error_gps_outlier_fraction``: when the model disagrees with the GPS by more than the
     RANSAC threshold (10 m) for this share of the images, the model itself is suspect
-    (e.g. folded by repetitive structure matched to the wrong place), not a few fixes.
+    (e.g. folded by repetitive structure matched to the wrong place), not a few fixes:
+    phone GPS on OpenSfM's lund gave 1 outlier in 29 (3 %); folded synthetic models gave
+    14 of 30 and 14 of 60.
     """
 
     error_registered_fraction: float = 0.80
     warn_registered_fraction: float = 0.95
     warn_gps_rms_horizontal_m: float = 5.0
     warn_gps_rms_vertical_m: float = 10.0
-    warn_gps_outlier_fraction: float = 0.20
-    error_gps_outlier_fraction: float = 0.40
+    warn_gps_outlier_fraction: float = 0.10
+    error_gps_outlier_fraction: float = 0.20
     warn_gcp_rms_m: float = 0.10
     warn_tilt_uncertainty_deg: float = 1.0
 
@@ -71,7 +73,7 @@ def assess(
     list of CheckOutcome
         ``registered_images`` (ERROR below 80 %, WARN below 95 %), ``georeferenced``
         (ERROR without georeference), ``gps_residual`` (WARN above 5 m horizontal RMS,
-        10 m vertical, or 20 % outliers; ERROR above 40 % outliers), ``gcp_residual``
+        10 m vertical, or 10 % outliers; ERROR above 20 % outliers), ``gcp_residual``
         (WARN above 0.10 m RMS),
         ``control_geometry`` (WARN when the control lies so nearly on a line that the
         roll about it is uncertain by more than 1 deg).

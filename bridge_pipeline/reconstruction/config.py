@@ -53,8 +53,9 @@ class SparseConfig:
         When the incremental mapper registers fewer than ``fallback_below_fraction`` of
         the images, also run the global mapper and keep the model with more images.
         (Incremental mapping fails to initialise when the EXIF focal length is far off
-        and the camera moves forward, e.g. OpenSfM's lund street sequence: 3 of 29
-        images; the global mapper's view-graph calibration recovers all 29.)
+        and the camera moves forward, e.g. OpenSfM's lund street sequence: 2 of 29
+        images; the global mapper registers all 29 and refines the focal length from the
+        EXIF 1035 px to 747 px.)
     fallback_below_fraction : float
     camera_model : str
         COLMAP camera model when ``flight.json`` gives no calibration.
@@ -151,8 +152,8 @@ class SparseConfig:
 SPARSE_PRESETS: dict[str, SparseConfig] = {
     # COLMAP's feature and mapper defaults, GPS-proximity pairing.
     "default": SparseConfig(),
-    # For previews and CI: smaller images, fewer features (about 4x faster extraction).
+    # For previews and CI: smaller images, fewer features.
     "fast": SparseConfig(name="fast", max_image_size_px=1600, max_num_features=4096),
-    # Global SfM (GLOMAP): faster than incremental on large flights, less tested here.
+    # Global SfM (GLOMAP) from the start (the fallback that registered all of OpenSfM lund).
     "global": SparseConfig(name="global", mapper="global"),
 }

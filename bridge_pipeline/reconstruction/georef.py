@@ -218,6 +218,24 @@ def _spread(xyz: np.ndarray) -> tuple[float, float, float]:
     return (float(s[0]), float(s[1]), float(s[2]))
 
 
+# Iteratively reweighted least squares for the GPS fixes (Cauchy weights at
+# ``_IRLS_C`` robust sigmas): fixes with multipath (under a deck, beside a pier) count
+# less. Only with enough fixes to estimate the spread.
+_IRLS_MIN_FIXES = 8
+_IRLS_C = 2.0
+_IRLS_ITERATIONS = 8
+
+
+def _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp):
+    """Refine ``sim`` by reweighting the GPS inliers; updates ``gps_w`` in place."""
+    for _ in range(_IRLS_ITERATIONS):
+        r = np.linalg.norm(sim.apply(cam[inliers]) - gps[inliers], axis=1)
+        sigma = max(1.4826 * float(np.median(r)), 0.05)
+        gps_w[inliers] = w_gps / (1.0 + (r / (_IRLS_C * sigma)) ** 2)
+        sim = solve(inliers, all_gcp)
+    return sim
+
+
 def fit_control(
     cam_xyz_sfm: np.ndarray,
     gps_xyz_local: np.ndarray,
@@ -295,10 +313,13 @@ def fit_control(
     elif n > 0:
         notes.append(f"only {n} registered image(s) have GPS (3 needed for GPS alone)")
 
+    # per-fix GPS weights, lowered by reweighting for fixes that disagree with the rest
+    gps_w = np.full(n, w_gps)
+
     def solve(use_gps: np.ndarray, use_gcp: np.ndarray) -> Similarity:
         src = np.vstack([cam[use_gps], gcp_s[use_gcp]])
         tgt = np.vstack([gps[use_gps], gcp_t[use_gcp]])
-        w = np.concatenate([np.full(use_gps.sum(), w_gps), np.full(use_gcp.sum(), w_gcp)])
+        w = np.concatenate([gps_w[use_gps], np.full(use_gcp.sum(), w_gcp)])
         return weighted_similarity(src, tgt, w)
 
     all_gcp = np.ones(m, dtype=bool)
@@ -315,6 +336,8 @@ def fit_control(
             if new_inliers.sum() >= 3 and not np.array_equal(new_inliers, inliers):
                 inliers = new_inliers
                 sim = solve(inliers, all_gcp)
+        if inliers.sum() >= _IRLS_MIN_FIXES:
+            sim = _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp)
     except ValueError as exc:
         return failed(f"the control points cannot determine a similarity: {exc}")
 

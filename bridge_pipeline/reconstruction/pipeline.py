@@ -441,7 +441,7 @@ def run_sparse(
         ``out_dir / "model"`` then.
     """
     timings: dict[str, float] = {}
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     images_dir, out_dir = Path(images_dir), Path(out_dir)
     names = [str(n) for n in image_names]
     if len(set(names)) != len(names):
@@ -636,6 +636,8 @@ def run_sparse(
     shutil.rmtree(out_dir / MODEL_DIR, ignore_errors=True)
     tmp_model.rename(out_dir / MODEL_DIR)
     timings["total_s"] = time.perf_counter() - t_start
+    # CPU seconds of all threads: a cost figure that a busy shared machine does not inflate
+    timings["cpu_total_s"] = time.process_time() - cpu_start
 
     gps_rep, gcp_rep = georef.gps or {}, georef.gcps or {}
     result = SparseResult(

@@ -110,16 +110,16 @@ def test_no_gps_no_gcps_is_a_blocking_error_said_plainly():
 def test_gps_residual_far_above_consumer_noise_warns():
     c = by_name(make_result(gps_rms_horizontal_m=8.2))["gps_residual"]
     assert not c.passed and c.severity == "WARN" and "8.20 m" in c.description
-    many_outliers = by_name(make_result(gps_n_used=70, gps_n_outliers=30))["gps_residual"]
-    assert not many_outliers.passed and "30 of 100" in many_outliers.description
-    assert many_outliers.severity == "WARN"
+    some_outliers = by_name(make_result(gps_n_used=85, gps_n_outliers=15))["gps_residual"]
+    assert not some_outliers.passed and "15 of 100" in some_outliers.description
+    assert some_outliers.severity == "WARN"
 
 
 def test_model_that_disagrees_with_most_gps_is_an_error():
-    """Measured on a synthetic flight whose repeated textures folded the model: 14/30."""
-    c = by_name(make_result(gps_n_used=16, gps_n_outliers=14, gps_rms_horizontal_m=5.9))
-    assert not c["gps_residual"].passed and c["gps_residual"].severity == "ERROR"
-    assert "probably wrong" in c["gps_residual"].description
+    """Measured on synthetic flights whose repeated textures folded the model."""
+    for used, outliers in ((16, 14), (46, 14)):
+        c = by_name(make_result(gps_n_used=used, gps_n_outliers=outliers))["gps_residual"]
+        assert not c.passed and c.severity == "ERROR" and "probably wrong" in c.description
 
 
 def test_gcp_residual_and_untriangulated_gcps_warn():
