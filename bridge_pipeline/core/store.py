@@ -86,6 +86,26 @@ class LocalArtifactStore:
     def has_stage(self, key: InspectionKey, stage: str) -> bool:
         return (self.stage_dir(key, stage) / COMPLETE_MARK).is_file()
 
+    def previous_inspection(
+        self, key: InspectionKey, stages: tuple[str, ...] = ()
+    ) -> InspectionKey | None:
+        """The latest inspection of the same bridge before ``key.date`` whose ``stages``
+        all finished; None when there is none (the first inspection of a bridge)."""
+        bridge_dir = self.root / key.bridge
+        if not bridge_dir.is_dir():
+            return None
+        earlier = []
+        for d in bridge_dir.iterdir():
+            if not d.is_dir() or d.name >= key.date:
+                continue
+            try:
+                k = InspectionKey(key.bridge, d.name)
+            except ValueError:
+                continue  # not an inspection folder
+            if all(self.has_stage(k, s) for s in stages):
+                earlier.append(k)
+        return max(earlier, default=None)
+
     @contextlib.contextmanager
     def write_stage(self, key: InspectionKey, stage: str) -> Iterator[Path]:
         """Build the stage's output in a temporary folder and swap it in whole.

@@ -45,3 +45,23 @@ def test_store_refuses_unsafe_keys(tmp_path):
         InspectionKey("../etc", "2026-05-01")
     with pytest.raises(ValueError):
         store.stage_dir(InspectionKey("B", "2026-05-01"), "../x")
+
+
+def test_previous_inspection_is_the_latest_earlier_date_with_finished_stages(tmp_path):
+    store = LocalArtifactStore(tmp_path)
+    now = InspectionKey("BR-7", "2026-09-15")
+    assert store.previous_inspection(now) is None
+    for date in ("2023-05-01", "2024-05-02", "2025-05-03", "2026-11-30"):
+        with store.write_stage(InspectionKey("BR-7", date), "defect_masks"):
+            pass
+    with store.write_stage(InspectionKey("BR-8", "2026-01-01"), "defect_masks"):
+        pass  # another bridge
+    # 2025's sparse stage was killed: only a partial folder, so 2024 is the baseline
+    with store.write_stage(InspectionKey("BR-7", "2024-05-02"), "sparse_reconstruction"):
+        pass
+    (tmp_path / "BR-7" / "2025-05-03" / ".partial-x-sparse_reconstruction").mkdir()
+    (tmp_path / "BR-7" / "notes").mkdir()  # not an inspection folder
+    assert store.previous_inspection(now) == InspectionKey("BR-7", "2025-05-03")
+    both = ("defect_masks", "sparse_reconstruction")
+    assert store.previous_inspection(now, both) == InspectionKey("BR-7", "2024-05-02")
+    assert store.previous_inspection(InspectionKey("BR-7", "2023-05-01")) is None
