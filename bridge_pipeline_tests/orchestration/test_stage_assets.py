@@ -55,3 +55,32 @@ def test_non_overlapping_photos_fail_sparse_but_not_defects(instance, tmp_path):
     inspection = tmp_path / "store" / "BR-0001" / "2026-05-01"
     assert not (inspection / "sparse_reconstruction").exists()
     assert (inspection / "defect_masks" / "defects.parquet").is_file()
+
+
+def test_first_inspection_of_a_bridge_materializes_an_explicit_no_baseline(instance, tmp_path):
+    from bridge_pipeline.orchestration.assets import growth_diffs
+
+    result = _materialize(instance, tmp_path, [growth_diffs])
+    assert result.success
+    meta = result.asset_materializations_for_node("growth_diffs")[0].metadata
+    assert meta["status"].value == "no_baseline"
+    assert meta["previous_inspection"].value == "none"
+    folder = tmp_path / "store" / "BR-0001" / "2026-05-01" / "growth_diffs"
+    assert (folder / "_COMPLETE").is_file()
+    assert pd.read_parquet(folder / "pairs.parquet").empty
+
+
+def test_growth_against_an_unfinished_inspection_is_refused(instance, tmp_path):
+    from bridge_pipeline.orchestration.assets import growth_diffs
+
+    result = _materialize(
+        instance,
+        tmp_path,
+        [growth_diffs],
+        run_config={"ops": {"growth_diffs": {"config": {"previous_date": "2025-05-01"}}}},
+        raise_on_error=False,
+    )
+    assert not result.success
+    failure = next(e for e in result.all_events if e.event_type_value == "STEP_FAILURE")
+    assert "cannot be the baseline" in failure.step_failure_data.error.message
+    assert not (tmp_path / "store" / "BR-0001" / "2026-05-01" / "growth_diffs").exists()

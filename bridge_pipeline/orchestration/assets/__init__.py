@@ -2,8 +2,9 @@
 
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.assets.growth_diffs import growth_diffs
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 
-ALL_ASSETS = [flight_images, sparse_reconstruction, defect_masks]
+ALL_ASSETS = [flight_images, sparse_reconstruction, defect_masks, growth_diffs]
 
-__all__ = ["ALL_ASSETS", "defect_masks", "flight_images", "sparse_reconstruction"]
+__all__ = ["ALL_ASSETS", "defect_masks", "flight_images", "growth_diffs", "sparse_reconstruction"]

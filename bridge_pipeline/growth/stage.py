@@ -1,0 +1,606 @@
+"""The growth stage: two inspections of a bridge in, growth masks and a pair table out.
+
+``run_growth(...)`` is what the Dagster asset ``growth_diffs`` calls. It pairs each
+current photo with the previous photo that sees the same surface (from the georeferenced
+poses, :mod:`~bridge_pipeline.growth.pairing`), aligns the pair with SIFT and RANSAC
+(:mod:`~bridge_pipeline.growth.align`), differences the detector responses
+(:mod:`~bridge_pipeline.growth.difference`) and builds ``out_dir`` as a whole,
+atomically (a run that dies leaves the previous complete result or nothing)::
+
+    out_dir/
+        masks/<name>.png      growth mask per aligned pair: 0 background, 255 grown
+        compared/<name>.png   the pixels that were compared (255), per aligned pair
+        overlays/<name>.jpg   previous photo aligned | current photo | current photo with
+                              growth in red and the previous defects in cyan
+        pairs.parquet         one row per current photo (PAIR_SCHEMA): its previous
+                              photo or null, pairing scores, status aligned /
+                              not_aligned / no_pair with the reason, transform, inliers,
+                              residual, compared fraction, grown area and length
+        regions.parquet       one row per connected growth region (REGION_SCHEMA)
+        growth.json           the returned GrowthResult, for people and tools
+
+``<name>`` is the current photo's file stem (as in the defect stage's ``masks/``).
+:func:`no_baseline_result` writes the same files with empty tables and status
+``no_baseline`` when the bridge has no earlier inspection.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from bridge_pipeline.core.atomic import atomic_dir, atomic_file
+from bridge_pipeline.defects.imageio import read_image, to_bgr8, to_gray8
+from bridge_pipeline.growth.align import (
+    Alignment,
+    align_images,
+    sift_features,
+    valid_region,
+    warp_to_current,
+)
+from bridge_pipeline.growth.config import CODE_VERSION, GrowthConfig
+from bridge_pipeline.growth.difference import (
+    GrowthMap,
+    blackhat_response,
+    growth_mask,
+    probability_response,
+)
+from bridge_pipeline.growth.pairing import ImagePair, pair_images
+
+__all__ = [
+    "PAIR_SCHEMA",
+    "REGION_SCHEMA",
+    "STATUSES",
+    "GrowthResult",
+    "PairComparison",
+    "compare_pair",
+    "draw_overlay",
+    "no_baseline_result",
+    "run_growth",
+]
+
+log = logging.getLogger("bridge_pipeline.growth")
+
+STATUSES = ("aligned", "not_aligned", "no_pair")
+_IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".tif", ".tiff"}
+
+PAIR_SCHEMA = pa.schema(
+    [
+        ("current_image", pa.string()),
+        ("previous_image", pa.string()),
+        ("status", pa.string()),
+        ("reason", pa.string()),
+        ("overlap", pa.float32()),
+        ("view_angle_deg", pa.float32()),
+        ("scale_ratio", pa.float32()),
+        ("model", pa.string()),
+        ("n_matches", pa.int32()),
+        ("n_inliers", pa.int32()),
+        ("residual_px_median", pa.float32()),
+        ("residual_px_p90", pa.float32()),
+        ("support_fraction", pa.float32()),
+        ("compared_fraction", pa.float32()),
+        ("grown_area_px", pa.int64()),
+        ("grown_length_px", pa.float32()),
+        ("n_grown_regions", pa.int32()),
+        ("current_from_previous", pa.list_(pa.float64(), 9)),
+    ]
+)
+
+REGION_SCHEMA = pa.schema(
+    [
+        ("current_image", pa.string()),
+        ("region_id", pa.int32()),
+        ("area_px", pa.int64()),
+        ("length_px", pa.float32()),
+        ("bbox_x_px", pa.int32()),
+        ("bbox_y_px", pa.int32()),
+        ("bbox_w_px", pa.int32()),
+        ("bbox_h_px", pa.int32()),
+        ("centroid_x_px", pa.float32()),
+        ("centroid_y_px", pa.float32()),
+    ]
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class GrowthResult:
+    """What a run of the growth stage found, for metadata and logs.
+
+    Attributes
+    ----------
+    status : {"compared", "no_baseline"}
+    reason : str
+        Why there is no baseline (empty when compared).
+    previous_key : str or None
+        The inspection compared with (e.g. ``"BR-1/2025-09-16"``), as the caller gave it.
+    n_images, n_paired, n_aligned, n_not_aligned, n_no_pair : int
+        Current photos; those with a previous photo; by status.
+    residual_px_median : float or None
+        Median over aligned pairs of their median inlier residual (px).
+    grown_area_px : int
+    grown_length_px : float
+    n_grown_regions : int
+    alignment_model, response : str
+    config_hash, code_version : str
+    seconds : float
+    out_dir : str
+    """
+
+    status: str
+    reason: str
+    previous_key: str | None
+    n_images: int
+    n_paired: int
+    n_aligned: int
+    n_not_aligned: int
+    n_no_pair: int
+    residual_px_median: float | None
+    grown_area_px: int
+    grown_length_px: float
+    n_grown_regions: int
+    alignment_model: str
+    response: str
+    config_hash: str
+    code_version: str
+    seconds: float
+    out_dir: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PairComparison:
+    """One aligned (or not) pair of photos.
+
+    Attributes
+    ----------
+    alignment : Alignment
+    growth : GrowthMap or None
+        None when the pair did not align.
+    valid : ndarray, shape (H, W), bool, or None
+        Current-photo pixels that were compared.
+    previous_aligned : ndarray, shape (H, W, 3), uint8, or None
+        The previous photo warped into the current one (for overlays).
+    previous_defect_aligned : ndarray, shape (H, W), bool, or None
+    """
+
+    alignment: Alignment
+    growth: GrowthMap | None
+    valid: np.ndarray | None
+    previous_aligned: np.ndarray | None
+    previous_defect_aligned: np.ndarray | None
+
+    @property
+    def compared_fraction(self) -> float:
+        return 0.0 if self.valid is None else float(self.valid.mean())
+
+
+def _response(gray: np.ndarray, mask: np.ndarray | None, config: GrowthConfig) -> np.ndarray:
+    if config.response == "mask":
+        if mask is None:
+            raise ValueError("response 'mask' needs the defect masks of both photos")
+        return (np.asarray(mask) != 0).astype(np.float32)
+    if config.response == "probability":
+        return probability_response(gray)
+    return blackhat_response(gray)
+
+
+def compare_pair(
+    previous_image: np.ndarray,
+    current_image: np.ndarray,
+    config: GrowthConfig | None = None,
+    *,
+    previous_defect: np.ndarray | None = None,
+    current_defect: np.ndarray | None = None,
+    features: tuple | None = None,
+) -> PairComparison:
+    """Align a previous photo to a current one and find the growth between them.
+
+    Parameters
+    ----------
+    previous_image, current_image : ndarray
+        Photos as :func:`~bridge_pipeline.defects.imageio.read_image` returns them.
+    config : GrowthConfig, optional
+    previous_defect, current_defect : ndarray, shape (H, W), optional
+        Defect masks of the defect stage (nonzero: defect). Needed for ``response="mask"``;
+        ``current_defect`` also gates growth when ``require_current_defect``.
+    features : tuple, optional
+        Precomputed ``(sift_features(previous), sift_features(current))``.
+
+    Returns
+    -------
+    PairComparison
+    """
+    config = config or GrowthConfig()
+    g_prev, g_cur = to_gray8(previous_image), to_gray8(current_image)
+    for label, m, g in (("previous", previous_defect, g_prev), ("current", current_defect, g_cur)):
+        if m is not None and np.asarray(m).shape[:2] != g.shape:
+            raise ValueError(
+                f"the {label} defect mask is {np.asarray(m).shape[:2]} but its photo is "
+                f"{g.shape}; rerun defect_masks on these photos"
+            )
+    alignment = align_images(g_prev, g_cur, config, features=features)
+    if not alignment.ok:
+        return PairComparison(alignment, None, None, None, None)
+    shape = g_cur.shape
+    valid = valid_region(g_prev, g_cur, alignment, config)
+    r_prev = warp_to_current(_response(g_prev, previous_defect, config), alignment, shape)
+    r_cur = _response(g_cur, current_defect, config)
+    growth = growth_mask(r_cur, r_prev, valid, config, current_defect=current_defect)
+    prev_def = None
+    if previous_defect is not None:
+        prev_def = (
+            warp_to_current(
+                (np.asarray(previous_defect) != 0).astype(np.uint8),
+                alignment,
+                shape,
+                interpolation=cv2.INTER_NEAREST,
+            )
+            > 0
+        )
+    prev_bgr = warp_to_current(to_bgr8(previous_image), alignment, shape)
+    return PairComparison(alignment, growth, valid, prev_bgr, prev_def)
+
+
+def draw_overlay(current_image: np.ndarray, comparison: PairComparison) -> np.ndarray:
+    """Three panels: previous aligned, current, current with growth (red) and the
+    previous defects (cyan) outlined; the compared region's edge in yellow.
+
+    Returns
+    -------
+    ndarray, shape (H, 3 W, 3), uint8
+    """
+    cur = to_bgr8(current_image)
+    h, w = cur.shape[:2]
+    prev = (
+        comparison.previous_aligned
+        if comparison.previous_aligned is not None
+        else np.zeros_like(cur)
+    )
+    hl = cur.copy()
+    t = max(1, round(min(h, w) / 600))
+    if comparison.valid is not None:
+        cs, _ = cv2.findContours(
+            comparison.valid.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
+        cv2.drawContours(hl, cs, -1, (0, 255, 255), t)
+    if comparison.previous_defect_aligned is not None:
+        cs, _ = cv2.findContours(
+            comparison.previous_defect_aligned.view(np.uint8),
+            cv2.RETR_EXTERNAL,
+            cv2.CHAIN_APPROX_NONE,
+        )
+        cv2.drawContours(hl, cs, -1, (255, 255, 0), 1)
+    if comparison.growth is not None and comparison.growth.mask.any():
+        g = cv2.dilate(comparison.growth.mask.view(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        hl[g] = (0, 0, 255)
+    return np.concatenate([prev, cur, hl], axis=1)
+
+
+def _write_png(path: Path, mask: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
+    if not ok:
+        raise RuntimeError(f"PNG encoding failed for {path}")
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
+
+
+def _write_jpeg(path: Path, image: np.ndarray, max_width_px: int = 3600) -> None:
+    if image.shape[1] > max_width_px:
+        s = max_width_px / image.shape[1]
+        image = cv2.resize(image, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 88])
+    if not ok:
+        raise RuntimeError(f"JPEG encoding failed for {path}")
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
+
+
+def _write_table(path: Path, rows: list[dict[str, Any]], schema: pa.Schema) -> None:
+    table = pa.table({n: [r[n] for r in rows] for n in schema.names}, schema=schema)
+    with atomic_file(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def _regions(name: str, mask: np.ndarray) -> list[dict[str, Any]]:
+    from bridge_pipeline.growth.difference import skeleton_length_px
+
+    if not mask.any():
+        return []
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    rows = []
+    for k in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[k])
+        rows.append(
+            {
+                "current_image": name,
+                "region_id": k,
+                "area_px": area,
+                "length_px": skeleton_length_px(labels[y : y + h, x : x + w] == k),
+                "bbox_x_px": x,
+                "bbox_y_px": y,
+                "bbox_w_px": w,
+                "bbox_h_px": h,
+                "centroid_x_px": float(cents[k][0]),
+                "centroid_y_px": float(cents[k][1]),
+            }
+        )
+    return rows
+
+
+def _row(
+    name: str,
+    pair: ImagePair | None,
+    status: str,
+    reason: str,
+    config: GrowthConfig,
+    comparison: PairComparison | None = None,
+) -> dict[str, Any]:
+    a = comparison.alignment if comparison else None
+    g = comparison.growth if comparison else None
+
+    def f(v: float | None) -> float | None:
+        return None if v is None or not math.isfinite(v) else float(v)
+
+    return {
+        "current_image": name,
+        "previous_image": pair.previous_image if pair else None,
+        "status": status,
+        "reason": reason,
+        "overlap": f(pair.overlap) if pair else None,
+        "view_angle_deg": f(pair.view_angle_deg) if pair else None,
+        "scale_ratio": f(pair.scale_ratio) if pair else None,
+        "model": a.model if a else None,
+        "n_matches": a.n_matches if a else None,
+        "n_inliers": a.n_inliers if a else None,
+        "residual_px_median": f(a.residual_px_median) if a else None,
+        "residual_px_p90": f(a.residual_px_p90) if a else None,
+        "support_fraction": f(a.support_fraction) if a else None,
+        "compared_fraction": comparison.compared_fraction if g is not None else None,
+        "grown_area_px": g.grown_area_px if g else None,
+        "grown_length_px": g.grown_length_px if g else None,
+        "n_grown_regions": g.n_regions if g else None,
+        "current_from_previous": (
+            a.matrix.ravel().tolist() if a is not None and a.matrix is not None else None
+        ),
+    }
+
+
+def _read_mask(defects_dir: Path | None, image_name: str) -> np.ndarray | None:
+    if defects_dir is None:
+        return None
+    path = Path(defects_dir) / "masks" / f"{Path(image_name).stem}.png"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"defect mask {path} not found; rerun defect_masks for this inspection"
+        )
+    return read_image(path)
+
+
+def _summary(
+    rows: list[dict[str, Any]],
+    n_regions: int,
+    config: GrowthConfig,
+    *,
+    status: str,
+    reason: str,
+    previous_key: str | None,
+    seconds: float,
+    out_dir: Path,
+) -> GrowthResult:
+    aligned = [r for r in rows if r["status"] == "aligned"]
+    res = [r["residual_px_median"] for r in aligned if r["residual_px_median"] is not None]
+    return GrowthResult(
+        status=status,
+        reason=reason,
+        previous_key=previous_key,
+        n_images=len(rows),
+        n_paired=sum(r["previous_image"] is not None for r in rows),
+        n_aligned=len(aligned),
+        n_not_aligned=sum(r["status"] == "not_aligned" for r in rows),
+        n_no_pair=sum(r["status"] == "no_pair" for r in rows),
+        residual_px_median=float(np.median(res)) if res else None,
+        grown_area_px=int(sum(r["grown_area_px"] for r in aligned)),
+        grown_length_px=round(float(sum(r["grown_length_px"] for r in aligned)), 2),
+        n_grown_regions=n_regions,
+        alignment_model=config.alignment_model,
+        response=config.response,
+        config_hash=config.hash,
+        code_version=CODE_VERSION,
+        seconds=round(seconds, 3),
+        out_dir=str(out_dir),
+    )
+
+
+def _write_summary(tmp: Path, result: GrowthResult, config: GrowthConfig) -> None:
+    body = {**result.to_dict(), "config": config.to_dict()}
+    (tmp / "growth.json").write_text(json.dumps(body, indent=2) + "\n", encoding="utf-8")
+
+
+def no_baseline_result(
+    out_dir: str | Path,
+    reason: str,
+    config: GrowthConfig | None = None,
+    *,
+    current_images: list[str] | None = None,
+) -> GrowthResult:
+    """Write the explicit "no baseline" result: same files, empty tables, a status.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The stage's folder; replaced as a whole.
+    reason : str
+        Why there is nothing to compare with (e.g. "first inspection of BR-1").
+    config : GrowthConfig, optional
+        Recorded in ``growth.json`` (its hash too).
+    current_images : list of str, optional
+        Current photo names, listed as ``no_pair`` rows with ``reason``; default none
+        (an empty table with the columns).
+
+    Returns
+    -------
+    GrowthResult
+        ``status == "no_baseline"``.
+    """
+    config = config or GrowthConfig()
+    out_dir = Path(out_dir)
+    rows = [_row(n, None, "no_pair", reason, config) for n in (current_images or [])]
+    with atomic_dir(out_dir) as tmp:
+        for sub in ("masks", "compared", "overlays"):
+            (tmp / sub).mkdir()
+        _write_table(tmp / "pairs.parquet", rows, PAIR_SCHEMA)
+        _write_table(tmp / "regions.parquet", [], REGION_SCHEMA)
+        result = _summary(
+            rows,
+            0,
+            config,
+            status="no_baseline",
+            reason=reason,
+            previous_key=None,
+            seconds=0.0,
+            out_dir=out_dir,
+        )
+        _write_summary(tmp, result, config)
+    return result
+
+
+def run_growth(
+    current_images_dir: str | Path,
+    current_sparse_dir: str | Path,
+    current_defects_dir: str | Path | None,
+    previous_images_dir: str | Path,
+    previous_sparse_dir: str | Path,
+    previous_defects_dir: str | Path | None,
+    out_dir: str | Path,
+    config: GrowthConfig | None = None,
+    *,
+    previous_key: str | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+    write_overlays: bool = True,
+) -> GrowthResult:
+    """Compare a current inspection with a previous one and write the stage's outputs.
+
+    Parameters
+    ----------
+    current_images_dir, previous_images_dir : path-like
+        Folders holding the photos under the names the sparse models use.
+    current_sparse_dir, previous_sparse_dir : path-like
+        Finished sparse-reconstruction stage folders (``model/``, ``georeference.json``),
+        georeferenced in the same projected CRS.
+    current_defects_dir, previous_defects_dir : path-like or None
+        Finished defect stage folders (``masks/<stem>.png``). Required for
+        ``response="mask"``; otherwise optional (the current mask gates growth).
+    out_dir : path-like
+        The stage's folder; replaced as a whole when the run succeeds (module doc).
+    config : GrowthConfig, optional
+    previous_key : str, optional
+        The previous inspection's key, recorded in ``growth.json``.
+    progress : callable(done, total, image_name), optional
+    write_overlays : bool
+
+    Returns
+    -------
+    GrowthResult
+
+    Raises
+    ------
+    FileNotFoundError
+        A sparse model, photo or defect mask is missing.
+    GrowthError
+        A model is not georeferenced, or the two use different CRSs.
+    """
+    t0 = time.perf_counter()
+    config = config or GrowthConfig()
+    if config.response == "mask" and (current_defects_dir is None or previous_defects_dir is None):
+        raise ValueError("response 'mask' needs both inspections' defect stage folders")
+    cur_dir, prev_dir = Path(current_images_dir), Path(previous_images_dir)
+    cur_def = Path(current_defects_dir) if current_defects_dir is not None else None
+    prev_def = Path(previous_defects_dir) if previous_defects_dir is not None else None
+    pairs = {
+        p.current_image: p for p in pair_images(current_sparse_dir, previous_sparse_dir, config)
+    }
+    on_disk = sorted(
+        p.name
+        for p in cur_dir.iterdir()
+        if p.suffix.lower() in _IMAGE_SUFFIXES and p.is_file() and not p.name.startswith((".", "_"))
+    )
+    names = sorted(set(on_disk) | set(pairs))
+    out_dir = Path(out_dir)
+    rows: list[dict[str, Any]] = []
+    regions: list[dict[str, Any]] = []
+    prev_cache: dict[str, tuple] = {}
+    with atomic_dir(out_dir) as tmp:
+        for sub in ("masks", "compared", "overlays"):
+            (tmp / sub).mkdir()
+        for i, name in enumerate(names):
+            pair = pairs.get(name)
+            if pair is None:
+                rows.append(
+                    _row(name, None, "no_pair", "not registered in the sparse model", config)
+                )
+            elif pair.previous_image is None:
+                rows.append(_row(name, pair, "no_pair", pair.reason, config))
+            else:
+                cur_img = read_image(cur_dir / name)
+                prev_img = read_image(prev_dir / pair.previous_image)
+                if pair.previous_image not in prev_cache:
+                    prev_cache.clear()  # pairs come in flight order: one entry is enough
+                    prev_cache[pair.previous_image] = sift_features(to_gray8(prev_img), config)
+                feats = (prev_cache[pair.previous_image], sift_features(to_gray8(cur_img), config))
+                cmp = compare_pair(
+                    prev_img,
+                    cur_img,
+                    config,
+                    previous_defect=_read_mask(prev_def, pair.previous_image),
+                    current_defect=_read_mask(cur_def, name),
+                    features=feats,
+                )
+                stem = Path(name).stem
+                if cmp.growth is None:
+                    rows.append(_row(name, pair, "not_aligned", cmp.alignment.reason, config, cmp))
+                else:
+                    rows.append(_row(name, pair, "aligned", "", config, cmp))
+                    _write_png(tmp / "masks" / f"{stem}.png", cmp.growth.mask)
+                    _write_png(tmp / "compared" / f"{stem}.png", cmp.valid)
+                    regions.extend(_regions(name, cmp.growth.mask))
+                if write_overlays:
+                    _write_jpeg(tmp / "overlays" / f"{stem}.jpg", draw_overlay(cur_img, cmp))
+                log.debug("%s: %s %s", name, rows[-1]["status"], rows[-1]["reason"])
+            if progress:
+                progress(i + 1, len(names), name)
+        _write_table(tmp / "pairs.parquet", rows, PAIR_SCHEMA)
+        _write_table(tmp / "regions.parquet", regions, REGION_SCHEMA)
+        result = _summary(
+            rows,
+            len(regions),
+            config,
+            status="compared",
+            reason="",
+            previous_key=previous_key,
+            seconds=time.perf_counter() - t0,
+            out_dir=out_dir,
+        )
+        _write_summary(tmp, result, config)
+    log.info(
+        "growth: %d photos, %d aligned, %d not aligned, %d without a pair; %.0f px grown",
+        result.n_images,
+        result.n_aligned,
+        result.n_not_aligned,
+        result.n_no_pair,
+        result.grown_length_px,
+    )
+    return result
