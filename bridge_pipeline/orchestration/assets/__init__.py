@@ -1,10 +1,29 @@
 """Stage assets, in the order the data flows."""
 
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
+from bridge_pipeline.orchestration.assets.dense_reconstruction import (
+    dense_reconstruction,
+    georeferenced_cloud,
+)
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.assets.growth_diffs import growth_diffs
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 
-ALL_ASSETS = [flight_images, sparse_reconstruction, defect_masks, growth_diffs]
+ALL_ASSETS = [
+    flight_images,
+    sparse_reconstruction,
+    dense_reconstruction,
+    georeferenced_cloud,
+    defect_masks,
+    growth_diffs,
+]
 
-__all__ = ["ALL_ASSETS", "defect_masks", "flight_images", "growth_diffs", "sparse_reconstruction"]
+__all__ = [
+    "ALL_ASSETS",
+    "defect_masks",
+    "dense_reconstruction",
+    "flight_images",
+    "georeferenced_cloud",
+    "growth_diffs",
+    "sparse_reconstruction",
+]

@@ -1,0 +1,495 @@
+"""Stage 4: clean the fused cloud and write it georeferenced (PLY, LAS 1.4, LAZ).
+
+Filters, in order (each records how many points it removed):
+
+1. Density (the research report's *j*, section 3.2): a point with fewer than
+   ``density_min_points`` neighbours within ``density_radius_m`` is dropped.
+2. Distance (the report's *k*): the centre is the mean of the remaining points' x, y, z;
+   points farther than ``distance_max_m`` from it are dropped.
+3. Statistical outliers: mean distance to ``statistical_neighbours`` neighbours above
+   the mean + ``statistical_std_ratio`` standard deviations.
+4. Ground and water: the dominant near-horizontal plane among the low points, when it
+   holds enough points and lies well below the structure; the points on it (within
+   ``ground_band_m``) and below it (reflections, noise) are dropped.
+
+Outputs in ``out_dir``::
+
+    cloud_local.ply   x y z in the sparse model's frame (metres relative to
+                      georeference.origin_crs_m), normals, colours (binary PLY)
+    cloud.las         LAS 1.4, point format 7 (RGB), CRS coordinates (scale 1 mm, offset
+                      near the local origin), the CRS as a WKT VLR (global-encoding WKT bit
+                      set), normals as extra bytes NormalX/Y/Z; only when georeferenced
+    cloud.laz         the same, compressed; only when laspy has a LAZ backend
+    cloud.json        the CloudResult (counts, density, extent, filters)
+    top.png, side.png orthographic renders of the coloured points
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import laspy
+import numpy as np
+import open3d as o3d
+
+from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.dense.config import DENSE_PRESETS, DenseConfig
+from bridge_pipeline.dense.errors import DenseError
+from bridge_pipeline.dense.pipeline import FUSED_FILE
+from bridge_pipeline.reconstruction.model import load_sparse_model
+
+__all__ = [
+    "CLOUD_SUMMARY_FILE",
+    "CloudResult",
+    "FilterStep",
+    "clean_cloud",
+    "filter_cloud",
+    "read_cloud_result",
+    "read_ply",
+    "render_view",
+    "surface_density_pts_per_m2",
+    "write_las",
+]
+
+log = logging.getLogger(__name__)
+
+CLOUD_SUMMARY_FILE = "cloud.json"
+LOCAL_PLY = "cloud_local.ply"
+LAS_FILE = "cloud.las"
+LAZ_FILE = "cloud.laz"
+TOP_PNG = "top.png"
+SIDE_PNG = "side.png"
+MIN_CLEAN_POINTS = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterStep:
+    """One cleaning filter: its name, the threshold it used and the points it removed."""
+
+    name: str
+    parameters: dict[str, Any]
+    removed: int
+    remaining: int
+
+
+@dataclasses.dataclass(frozen=True)
+class CloudResult:
+    """What :func:`clean_cloud` made (also written as ``cloud.json``).
+
+    Attributes
+    ----------
+    config_name, config_hash : str
+    n_points_in, n_points : int
+        Fused points read, and points kept.
+    filters : tuple of FilterStep
+    density_pts_per_m2 : float
+        Median local surface density (points per square metre, from the 16 nearest
+        neighbours of a sample of points).
+    extent_local_m : dict
+        ``min`` and ``max`` (x, y, z) in the model frame.
+    georeferenced : bool
+    epsg : int or None
+    extent_crs_m : dict or None
+        ``min`` and ``max`` (easting, northing, height) in the CRS.
+    message : str
+        Why no LAS was written, when none was.
+    laz_written : bool
+    files : dict
+        Paths relative to the stage folder.
+    """
+
+    config_name: str
+    config_hash: str
+    n_points_in: int
+    n_points: int
+    filters: tuple[FilterStep, ...]
+    density_pts_per_m2: float
+    extent_local_m: dict[str, list[float]]
+    georeferenced: bool
+    epsg: int | None
+    extent_crs_m: dict[str, list[float]] | None
+    message: str
+    laz_written: bool
+    files: dict[str, str]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["filters"] = [dataclasses.asdict(f) for f in self.filters]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> CloudResult:
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        kw["filters"] = tuple(FilterStep(**f) for f in kw["filters"])
+        return cls(**kw)
+
+
+def read_cloud_result(stage_dir: Path) -> CloudResult:
+    """Read ``cloud.json`` of a finished cloud stage folder."""
+    path = Path(stage_dir) / CLOUD_SUMMARY_FILE
+    return CloudResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+
+
+def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``xyz`` (n, 3) float64, ``normals`` (n, 3) float32 (zeros if none), ``rgb`` (n, 3) uint8."""
+    pcd = o3d.io.read_point_cloud(str(path))
+    xyz = np.asarray(pcd.points, dtype=float)
+    normals = (
+        np.asarray(pcd.normals, dtype=np.float32)
+        if pcd.has_normals()
+        else np.zeros((len(xyz), 3), np.float32)
+    )
+    rgb = (
+        np.clip(np.asarray(pcd.colors) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        if pcd.has_colors()
+        else np.full((len(xyz), 3), 128, np.uint8)
+    )
+    return xyz, normals, rgb
+
+
+def _pcd(xyz: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, float)))
+
+
+def median_spacing_m(xyz: np.ndarray, *, sample: int = 20000, seed: int = 0) -> float:
+    """Median distance from a point to its nearest neighbour (over a sample), metres."""
+    if len(xyz) < 2:
+        return 0.0
+    d = np.asarray(_pcd(xyz).compute_nearest_neighbor_distance())
+    if len(d) > sample:
+        d = np.random.default_rng(seed).choice(d, sample, replace=False)
+    return float(np.median(d))
+
+
+def surface_density_pts_per_m2(xyz: np.ndarray, *, k: int = 16, sample: int = 5000) -> float:
+    """Median of ``k / (pi r_k^2)`` over a sample, ``r_k`` the distance to the k-th neighbour."""
+    if len(xyz) <= k:
+        return 0.0
+    tree = o3d.geometry.KDTreeFlann(_pcd(xyz))
+    idx = np.linspace(0, len(xyz) - 1, min(sample, len(xyz))).astype(int)
+    dens = []
+    for i in idx:
+        _, _, d2 = tree.search_knn_vector_3d(xyz[i], k + 1)
+        r2 = float(np.asarray(d2)[-1])
+        if r2 > 0:
+            dens.append(k / (np.pi * r2))
+    return float(np.median(dens)) if dens else 0.0
+
+
+def filter_cloud(
+    xyz: np.ndarray,
+    config: DenseConfig,
+    *,
+    camera_centres: np.ndarray | None = None,
+    z_up_metres: bool = True,
+) -> tuple[np.ndarray, list[FilterStep]]:
+    """Indices of the points kept and the filter steps (see the module docstring).
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n, 3)
+        Points in a metric frame with z up, metres.
+    config : DenseConfig
+    camera_centres : ndarray, shape (m, 3), optional
+        Projection centres in the same frame; set the automatic distance threshold.
+    z_up_metres : bool
+        The frame is metric with z up (a georeferenced model); the ground filter runs
+        only then.
+
+    Returns
+    -------
+    keep : ndarray of int
+        Indices into ``xyz``.
+    steps : list of FilterStep
+    """
+    keep = np.arange(len(xyz))
+    steps: list[FilterStep] = []
+
+    def record(name: str, params: dict[str, Any], new_keep: np.ndarray) -> None:
+        nonlocal keep
+        steps.append(FilterStep(name, params, int(len(keep) - len(new_keep)), len(new_keep)))
+        keep = new_keep
+
+    # 1. density (report's j)
+    radius = config.density_radius_m
+    if radius is None:
+        radius = 10.0 * median_spacing_m(xyz[keep], seed=config.seed)
+    if len(keep) and radius > 0:
+        _, idx = _pcd(xyz[keep]).remove_radius_outlier(config.density_min_points, radius)
+        record(
+            "density",
+            {"radius_m": radius, "min_points": config.density_min_points},
+            keep[np.asarray(idx, int)],
+        )
+    # 2. distance from the centre (report's k)
+    if len(keep):
+        centre = xyz[keep].mean(axis=0)
+        k = config.distance_max_m
+        if k is None and camera_centres is not None and len(camera_centres):
+            k = config.distance_factor * float(
+                np.max(np.linalg.norm(np.asarray(camera_centres) - centre, axis=1))
+            )
+        if k is not None:
+            dist = np.linalg.norm(xyz[keep] - centre, axis=1)
+            record(
+                "distance",
+                {"centre_local_m": centre.tolist(), "max_distance_m": k},
+                keep[dist <= k],
+            )
+    # 3. statistical outliers
+    if len(keep) > config.statistical_neighbours:
+        _, idx = _pcd(xyz[keep]).remove_statistical_outlier(
+            config.statistical_neighbours, config.statistical_std_ratio
+        )
+        record(
+            "statistical",
+            {
+                "neighbours": config.statistical_neighbours,
+                "std_ratio": config.statistical_std_ratio,
+            },
+            keep[np.asarray(idx, int)],
+        )
+    # 4. ground / water plane well below the structure
+    if config.ground_filter and z_up_metres and len(keep) > 100:
+        z = xyz[keep, 2]
+        low = keep[z < np.median(z) - config.ground_min_clearance_m]
+        params: dict[str, Any] = {"band_m": config.ground_band_m, "found": False}
+        new_keep = keep
+        if len(low) >= max(50, config.ground_min_fraction * len(keep)):
+            o3d.utility.random.seed(config.seed)
+            plane, inliers = _pcd(xyz[low]).segment_plane(config.ground_band_m, 3, 500)
+            a, b, c, d = (float(v) for v in plane)
+            norm = float(np.linalg.norm([a, b, c]))
+            horizontal = abs(c) / norm > np.cos(np.radians(15.0))
+            if horizontal and len(inliers) >= config.ground_min_fraction * len(keep):
+                if c < 0:
+                    a, b, c, d = -a, -b, -c, -d
+                height = (xyz[keep] @ np.array([a, b, c]) + d) / norm
+                new_keep = keep[height > config.ground_band_m]
+                params.update(
+                    {"found": True, "plane_abcd": [a / norm, b / norm, c / norm, d / norm]}
+                )
+        record("ground", params, new_keep)
+    return keep, steps
+
+
+def render_view(
+    xyz: np.ndarray,
+    rgb: np.ndarray,
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray],
+    *,
+    size_px: int = 1200,
+    background: tuple[int, int, int] = (40, 40, 40),
+) -> np.ndarray:
+    """Orthographic render (h, w, 3) uint8 RGB of coloured points, nearest point wins.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n, 3)
+    rgb : ndarray, shape (n, 3), uint8
+    axes : (right, up, towards_viewer) unit vectors (3,)
+        Image right, image up, and the direction towards the viewer.
+    size_px : int
+        Longer side of the image.
+    """
+    right, up, toward = (np.asarray(a, float) for a in axes)
+    u, v, depth = xyz @ right, xyz @ up, xyz @ toward
+    if len(xyz) == 0:
+        return np.full((size_px, size_px, 3), background, np.uint8)
+    u0, u1 = np.percentile(u, [0.5, 99.5])
+    v0, v1 = np.percentile(v, [0.5, 99.5])
+    span = max(u1 - u0, v1 - v0, 1e-9) * 1.04
+    px = span / size_px
+    w = max(8, int(np.ceil((u1 - u0) * 1.04 / px)))
+    h = max(8, int(np.ceil((v1 - v0) * 1.04 / px)))
+    col = ((u - u0 + 0.02 * span) / px).astype(int)
+    row = ((v1 + 0.02 * span - v) / px).astype(int)
+    ok = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    col, row, depth, rgb = col[ok], row[ok], depth[ok], rgb[ok]
+    pix = row * w + col
+    order = np.lexsort((-depth, pix))  # per pixel, nearest (largest depth towards viewer) first
+    first = order[np.unique(pix[order], return_index=True)[1]]
+    img = np.zeros((h * w, 3), np.uint8)
+    filled = np.zeros(h * w, bool)
+    img[pix[first]] = rgb[first]
+    filled[pix[first]] = True
+    img = img.reshape(h, w, 3)
+    filled = filled.reshape(h, w)
+    # One-pixel splat: fill empty pixels from a filled neighbour.
+    grown = cv2.dilate(img, np.ones((3, 3), np.uint8))
+    grown_mask = cv2.dilate(filled.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    out = np.where(filled[..., None], img, np.where(grown_mask[..., None], grown, background))
+    return out.astype(np.uint8)
+
+
+def _principal_horizontal(xyz: np.ndarray) -> np.ndarray:
+    xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
+    if len(xy) < 3:
+        return np.array([1.0, 0.0, 0.0])
+    _, vecs = np.linalg.eigh(xy.T @ xy)
+    d = vecs[:, -1]
+    return np.array([d[0], d[1], 0.0]) / np.linalg.norm(d)
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise RuntimeError(f"PNG encoding failed for {path}")
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
+
+
+def _write_ply(path: Path, xyz: np.ndarray, normals: np.ndarray, rgb: np.ndarray) -> None:
+    pcd = _pcd(xyz)
+    pcd.normals = o3d.utility.Vector3dVector(normals.astype(float))
+    pcd.colors = o3d.utility.Vector3dVector(rgb.astype(float) / 255.0)
+    with atomic_file(path) as tmp:
+        tmp_ply = tmp.with_suffix(".ply")
+        if not o3d.io.write_point_cloud(str(tmp_ply), pcd, write_ascii=False):
+            raise RuntimeError(f"writing {path} failed")
+        tmp_ply.replace(tmp)
+
+
+def write_las(
+    path: Path,
+    xyz_crs: np.ndarray,
+    rgb: np.ndarray,
+    normals: np.ndarray,
+    crs_wkt: str,
+    *,
+    offset_m: np.ndarray,
+    laz: bool = False,
+) -> None:
+    """LAS 1.4 point format 7 with the CRS as WKT, 1 mm scale, normals as extra bytes."""
+    import pyproj
+
+    header = laspy.LasHeader(point_format=7, version="1.4")
+    header.scales = np.array([0.001, 0.001, 0.001])
+    header.offsets = np.asarray(offset_m, float)
+    header.add_crs(pyproj.CRS.from_wkt(crs_wkt))
+    header.add_extra_dims(
+        [laspy.ExtraBytesParams(name=n, type=np.float32) for n in ("NormalX", "NormalY", "NormalZ")]
+    )
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz_crs[:, 0], xyz_crs[:, 1], xyz_crs[:, 2]
+    rgb16 = rgb.astype(np.uint16) * 257
+    las.red, las.green, las.blue = rgb16[:, 0], rgb16[:, 1], rgb16[:, 2]
+    las.NormalX, las.NormalY, las.NormalZ = normals[:, 0], normals[:, 1], normals[:, 2]
+    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+        las.write(fh, do_compress=laz)
+
+
+def clean_cloud(
+    dense_stage_dir: Path,
+    sparse_stage_dir: Path,
+    out_dir: Path,
+    config: DenseConfig | str = "default",
+    *,
+    require_georeference: bool = False,
+) -> CloudResult:
+    """Filter the fused cloud of a dense stage and write it as PLY and (georeferenced) LAS.
+
+    Parameters
+    ----------
+    dense_stage_dir : path
+        A finished dense stage folder (``fused.ply``).
+    sparse_stage_dir : path
+        The sparse stage it came from (``georeference.json``, camera centres).
+    out_dir : path
+        An empty folder (the store swaps it in whole when this returns).
+    config : DenseConfig or str
+    require_georeference : bool
+        Raise instead of writing a local-frame-only result when the model has no CRS.
+
+    Raises
+    ------
+    DenseError
+        No fused cloud, too few points left after filtering, or (with
+        ``require_georeference``) a model that is not georeferenced.
+    """
+    if isinstance(config, str):
+        config = DENSE_PRESETS[config]
+    fused = Path(dense_stage_dir) / FUSED_FILE
+    if not fused.is_file():
+        raise DenseError(f"no {FUSED_FILE} in {dense_stage_dir}; run the dense stage first")
+    model = load_sparse_model(sparse_stage_dir)
+    geo = model.georeference
+    if require_georeference and not geo.georeferenced:
+        raise DenseError(
+            "the sparse model is not georeferenced, so the cloud cannot be written in a map "
+            f"CRS (LAS): {geo.message}"
+        )
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    xyz, normals, rgb = read_ply(fused)
+    centres = np.array(list(model.camera_centres_local().values()))
+    keep, steps = filter_cloud(xyz, config, camera_centres=centres, z_up_metres=geo.georeferenced)
+    for s in steps:
+        log.info("filter %s removed %d points (%d left)", s.name, s.removed, s.remaining)
+    if len(keep) < MIN_CLEAN_POINTS:
+        raise DenseError(
+            f"only {len(keep)} of {len(xyz)} fused points survive the filters "
+            f"({', '.join(f'{s.name}: -{s.removed}' for s in steps)}); the dense cloud is "
+            "mostly noise or the thresholds are too strict for this flight"
+        )
+    xyz, normals, rgb = xyz[keep], normals[keep], rgb[keep]
+    _write_ply(out_dir / LOCAL_PLY, xyz, normals, rgb)
+    files = {"ply_local": LOCAL_PLY, "top": TOP_PNG, "side": SIDE_PNG}
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    message, extent_crs, laz_written = "", None, False
+    if geo.georeferenced and geo.crs_wkt:
+        xyz_crs = geo.to_crs(xyz)
+        offset = np.round(np.asarray(geo.origin_crs_m, float))
+        write_las(out_dir / LAS_FILE, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset)
+        files["las"] = LAS_FILE
+        if laspy.LazBackend.detect_available():
+            write_las(
+                out_dir / LAZ_FILE, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset, laz=True
+            )
+            files["laz"] = LAZ_FILE
+            laz_written = True
+        extent_crs = {
+            "min": geo.to_crs(lo[None])[0].tolist(),
+            "max": geo.to_crs(hi[None])[0].tolist(),
+        }
+    else:
+        message = (
+            "no LAS written: the sparse model is not georeferenced (no CRS), so the cloud "
+            f"exists only in the model's local frame ({LOCAL_PLY}). {geo.message}"
+        )
+    if not laz_written and geo.georeferenced:
+        message = "no LAZ written: laspy has no LAZ backend installed (lazrs or laszip)"
+    d = _principal_horizontal(xyz)
+    z = np.array([0.0, 0.0, 1.0])
+    side = np.cross(z, d)
+    _write_png(
+        out_dir / TOP_PNG,
+        render_view(xyz, rgb, (d, np.cross(z, d), z), size_px=config.render_size_px),
+    )
+    _write_png(
+        out_dir / SIDE_PNG, render_view(xyz, rgb, (d, z, -side), size_px=config.render_size_px)
+    )
+    result = CloudResult(
+        config_name=config.name,
+        config_hash=config.hash,
+        n_points_in=int(len(keep) + sum(s.removed for s in steps)),
+        n_points=len(xyz),
+        filters=tuple(steps),
+        density_pts_per_m2=surface_density_pts_per_m2(xyz),
+        extent_local_m={"min": lo.tolist(), "max": hi.tolist()},
+        georeferenced=bool(geo.georeferenced),
+        epsg=geo.epsg,
+        extent_crs_m=extent_crs,
+        message=message,
+        laz_written=laz_written,
+        files={**files, "summary": CLOUD_SUMMARY_FILE},
+    )
+    write_text_atomic(out_dir / CLOUD_SUMMARY_FILE, json.dumps(result.to_dict(), indent=2))
+    return result

@@ -1,0 +1,186 @@
+"""The dense stage's configuration: one frozen dataclass, named presets.
+
+The cloud-cleaning defaults stand in for the research report's two unnamed thresholds
+(section 3.2: "points that did not have a specified density, *j*, were deleted" and
+"points farther than *k* away [from the mean of x, y, z] were deleted"). The report gives
+no values for *j* or *k*; the defaults here are stated in ``docs/dense.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any, Literal
+
+__all__ = ["DENSE_PRESETS", "DenseConfig"]
+
+Method = Literal["auto", "cpu", "cuda"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DenseConfig:
+    """Settings of :func:`~bridge_pipeline.dense.run_dense` and ``clean_cloud``.
+
+    Attributes
+    ----------
+    name : str
+        Preset name, recorded with the artefact.
+    method : {"auto", "cpu", "cuda"}
+        Depth-map source. ``cpu``: semi-global matching (OpenCV ``StereoSGBM``) on
+        rectified pairs; ``cuda``: COLMAP's ``patch_match_stereo`` (needs a CUDA build of
+        pycolmap); ``auto``: ``cuda`` when ``pycolmap.has_cuda``, else ``cpu``.
+    max_image_size_px : int
+        Working resolution: images are undistorted and downscaled so that their longer
+        side is at most this; depth maps have this size.
+    num_neighbours : int
+        Source images per reference image (one stereo pair each). With two or more, a
+        depth is kept only where at least two pairs agree (``pair_consistency``).
+    min_shared_points : int
+        A neighbour must see at least this many of the reference image's sparse points.
+    min_triangulation_angle_deg, max_triangulation_angle_deg : float
+        Neighbours whose median triangulation angle over the shared sparse points lies
+        outside this range are not used (too little parallax, or too different a view).
+    best_triangulation_angle_deg : float
+        Neighbour score = shared points x min(1, angle / best)^2; prefers a wide enough
+        baseline among the images that overlap most.
+    max_view_angle_deg : float
+        A neighbour's optical axis must be within this angle of the reference's.
+    min_baseline_axis_angle_deg : float
+        The baseline must make at least this angle with the reference's optical axis
+        (forward motion does not rectify).
+    depth_margin : float
+        Depth search range per image: the 1st to 99th percentile of its sparse points'
+        depths, widened by this fraction on both sides.
+    sgbm_block_size_px : int
+        Matching window of the semi-global matcher (odd).
+    sgbm_uniqueness_pct : int
+        Uniqueness ratio (percent) of the semi-global matcher.
+    sgbm_speckle_window_px : int
+        Speckle filter of the matcher: disparity blobs smaller than this are removed (0:
+        off; the pair and fusion checks remove most such blobs anyway).
+    max_disparities_px : int
+        Cap on the disparity search range of one pair (the cost grows with it).
+    pair_consistency : float
+        Relative depth difference within which two pairs must agree.
+    fusion_min_num_pixels : int
+        A fused point needs at least this many consistent depth-map pixels (views).
+    fusion_max_reproj_error_px : float
+    fusion_max_depth_error : float
+        Relative depth error of COLMAP's fusion.
+    fusion_max_normal_error_deg : float
+    density_radius_m : float or None
+        Density filter (report's *j*): radius of the neighbourhood; ``None``: 10 x the
+        median spacing of the fused points.
+    density_min_points : int
+        Density filter: points with fewer neighbours within ``density_radius_m`` are
+        dropped (the report's *j*, expressed as a count in a ball).
+    distance_max_m : float or None
+        Distance filter (report's *k*): points farther than this from the centre (mean
+        x, y, z of the points) are dropped. ``None``: ``distance_factor`` x the largest
+        distance of a camera centre from that centre.
+    distance_factor : float
+    statistical_neighbours : int
+        Statistical outlier filter: neighbours per point.
+    statistical_std_ratio : float
+        ... points whose mean neighbour distance exceeds mean + ratio x std are dropped.
+    ground_filter : bool
+        Only for a georeferenced model (z up, metres). Find the dominant near-horizontal
+        plane below the structure (ground or water surface) and drop the points below it
+        (reflections, noise) and on it.
+    ground_band_m : float
+        Thickness of the plane band that counts as "on" the ground.
+    ground_min_fraction : float
+        The plane must hold this share of the points to count as ground.
+    ground_min_clearance_m : float
+        ... and lie at least this far below the median height of the cloud.
+    render_size_px : int
+        Longer side of the rendered top and side views.
+    num_threads : int
+        Threads for OpenCV and COLMAP (-1: all cores).
+    seed : int
+        Random seed (plane fit).
+    """
+
+    name: str = "default"
+    method: Method = "auto"
+    max_image_size_px: int = 1600
+    num_neighbours: int = 4
+    min_shared_points: int = 15
+    min_triangulation_angle_deg: float = 3.0
+    max_triangulation_angle_deg: float = 45.0
+    best_triangulation_angle_deg: float = 12.0
+    max_view_angle_deg: float = 40.0
+    min_baseline_axis_angle_deg: float = 50.0
+    depth_margin: float = 0.2
+    sgbm_block_size_px: int = 5
+    sgbm_uniqueness_pct: int = 5
+    sgbm_speckle_window_px: int = 0
+    max_disparities_px: int = 256
+    pair_consistency: float = 0.01
+    fusion_min_num_pixels: int = 3
+    fusion_max_reproj_error_px: float = 2.0
+    fusion_max_depth_error: float = 0.01
+    fusion_max_normal_error_deg: float = 20.0
+    density_radius_m: float | None = None
+    density_min_points: int = 8
+    distance_max_m: float | None = None
+    distance_factor: float = 1.2
+    statistical_neighbours: int = 20
+    statistical_std_ratio: float = 3.0
+    ground_filter: bool = True
+    ground_band_m: float = 0.15
+    ground_min_fraction: float = 0.05
+    ground_min_clearance_m: float = 1.5
+    render_size_px: int = 1200
+    num_threads: int = -1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"method must be auto, cpu or cuda, got {self.method!r}")
+        if self.max_image_size_px < 64:
+            raise ValueError(f"max_image_size_px must be >= 64, got {self.max_image_size_px}")
+        if self.num_neighbours < 1:
+            raise ValueError(f"num_neighbours must be >= 1, got {self.num_neighbours}")
+        if self.sgbm_block_size_px < 1 or self.sgbm_block_size_px % 2 == 0:
+            raise ValueError(f"sgbm_block_size_px must be odd, got {self.sgbm_block_size_px}")
+        if not 0 < self.min_triangulation_angle_deg < self.max_triangulation_angle_deg:
+            raise ValueError(
+                "need 0 < min_triangulation_angle_deg < max_triangulation_angle_deg, got "
+                f"{self.min_triangulation_angle_deg} and {self.max_triangulation_angle_deg}"
+            )
+        if self.max_disparities_px < 16:
+            raise ValueError(f"max_disparities_px must be >= 16, got {self.max_disparities_px}")
+        for field in ("pair_consistency", "depth_margin", "distance_factor", "ground_band_m"):
+            if not getattr(self, field) > 0:
+                raise ValueError(f"{field} must be > 0, got {getattr(self, field)!r}")
+        for field in ("density_radius_m", "distance_max_m"):
+            value = getattr(self, field)
+            if value is not None and not value > 0:
+                raise ValueError(f"{field} must be > 0 or None, got {value!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def hash(self) -> str:
+        """12 hex digits over every setting (recorded in the artefact's metadata)."""
+        blob = json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+    def replace(self, **changes: Any) -> DenseConfig:
+        return dataclasses.replace(self, **changes)
+
+
+DENSE_PRESETS: dict[str, DenseConfig] = {
+    # 1600 px working resolution, four stereo pairs per image.
+    "default": DenseConfig(),
+    # Previews and CI: 800 px, one pair per image (no pair check; fusion still checks views).
+    "fast": DenseConfig(name="fast", max_image_size_px=800, num_neighbours=1),
+    # More complete clouds from sparse flights: six pairs per image, points seen in two
+    # views (synthetic sample: bridge completeness 5 % -> 12 %, about 1.6x the CPU time).
+    "complete": DenseConfig(name="complete", num_neighbours=6, fusion_min_num_pixels=2),
+    # Finer clouds for crack mapping: 3200 px, three pairs.
+    "fine": DenseConfig(name="fine", max_image_size_px=3200, num_neighbours=3),
+}

@@ -1,0 +1,500 @@
+"""Stage 3: dense reconstruction. Registered photos to a coloured point cloud with normals.
+
+Replaces the research report's Meshroom dense step (section 3.2; 4.3 h for 450 images on
+a 12-core machine) with a stage that runs on CPU and uses COLMAP's PatchMatch stereo when
+a CUDA build of pycolmap is installed.
+
+Steps (:func:`run_dense`):
+
+1. Undistort the registered images to pinhole cameras at the working resolution
+   (``pycolmap.undistort_images``, COLMAP workspace layout).
+2. Choose each image's neighbours from the sparse model (:mod:`.neighbours`: shared
+   points, triangulation angle, baseline).
+3. One depth map per image, one image at a time: ``cpu`` runs semi-global matching on the
+   rectified pair with each neighbour (:mod:`.depth`) and keeps a depth only where two
+   pairs agree; ``cuda`` runs ``pycolmap.patch_match_stereo`` with the same neighbours.
+   Normal maps come from the depth maps (CPU) or from PatchMatch (CUDA).
+4. Fusion across views with ``pycolmap.stereo_fusion`` (CPU): a point is kept where at
+   least ``fusion_min_num_pixels`` depth maps agree in position, depth and normal.
+
+Outputs in ``out_dir``::
+
+    images/                      undistorted images (working resolution)
+    sparse/                      the sparse model with the undistorted pinhole cameras
+    stereo/depth_maps/NAME.geometric.bin    depth (metres along the camera z axis, 0 =
+                                 unknown) as COLMAP Mat<float> (see depth.read_colmap_array)
+    stereo/normal_maps/NAME.geometric.bin   unit normals in the camera frame (h, w, 3)
+    stereo/patch-match.cfg, stereo/fusion.cfg  the neighbours used, the images fused
+    fused.ply                    the fused cloud: x y z (model frame), normals, colour
+    dense.json                   the DenseResult (counts, neighbours, timings)
+    colmap.log                   COLMAP's log (undistortion, fusion)
+
+Coordinates are those of the sparse model (the local CRS frame, metres, when the model
+is georeferenced).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import shutil
+import time
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pycolmap
+
+from bridge_pipeline.core.atomic import write_text_atomic
+from bridge_pipeline.dense.config import DENSE_PRESETS, DenseConfig
+from bridge_pipeline.dense.depth import (
+    PinholeView,
+    depth_from_pair,
+    normals_from_depth,
+    write_colmap_array,
+)
+from bridge_pipeline.dense.errors import DenseError
+from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
+from bridge_pipeline.reconstruction.colmap import colmap_log
+from bridge_pipeline.reconstruction.model import load_sparse_model
+
+__all__ = [
+    "DENSE_SUMMARY_FILE",
+    "FUSED_FILE",
+    "DenseResult",
+    "depth_map_path",
+    "normal_map_path",
+    "read_dense_result",
+    "run_dense",
+]
+
+log = logging.getLogger(__name__)
+
+FUSED_FILE = "fused.ply"
+LOG_FILE = "colmap.log"
+DENSE_SUMMARY_FILE = "dense.json"
+MIN_FUSED_POINTS = 100
+
+
+def depth_map_path(dense_dir: Path, image_name: str) -> Path:
+    """Where the depth map of ``image_name`` lives in a dense stage folder."""
+    return Path(dense_dir) / "stereo" / "depth_maps" / f"{image_name}.geometric.bin"
+
+
+def normal_map_path(dense_dir: Path, image_name: str) -> Path:
+    """Where the normal map of ``image_name`` lives in a dense stage folder."""
+    return Path(dense_dir) / "stereo" / "normal_maps" / f"{image_name}.geometric.bin"
+
+
+@dataclasses.dataclass(frozen=True)
+class DenseResult:
+    """What :func:`run_dense` made (also written as ``dense.json``).
+
+    Attributes
+    ----------
+    config_name, config_hash : str
+    method : str
+        ``cpu`` or ``cuda``: what ran (``auto`` resolved).
+    n_images : int
+        Registered images in the sparse model.
+    n_depth_maps : int
+        Images with a non-empty depth map.
+    images_without_neighbours : tuple of str
+        Registered images for which no neighbour qualified (no depth map).
+    image_size_px : (int, int)
+        Largest undistorted image (width, height) at the working resolution.
+    megapixels_per_image : float
+        Mean working-resolution image size, megapixels.
+    valid_depth_fraction : float
+        Mean share of pixels with a depth, over the images with neighbours.
+    n_points : int
+        Points in ``fused.ply``.
+    neighbours : dict
+        Image name to its neighbours (name, shared points, angle, baseline).
+    timings_s : dict
+        Wall (``*_s``) and CPU seconds of all threads (``*_cpu_s``) per step, and
+        ``cpu_per_image_s`` / ``cpu_per_megapixel_s`` for the depth maps plus fusion.
+    files : dict
+        Paths relative to the stage folder.
+    """
+
+    config_name: str
+    config_hash: str
+    method: str
+    n_images: int
+    n_depth_maps: int
+    images_without_neighbours: tuple[str, ...]
+    image_size_px: tuple[int, int]
+    megapixels_per_image: float
+    valid_depth_fraction: float
+    n_points: int
+    neighbours: dict[str, list[dict[str, Any]]]
+    timings_s: dict[str, float]
+    files: dict[str, str]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["images_without_neighbours"] = list(self.images_without_neighbours)
+        d["image_size_px"] = list(self.image_size_px)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> DenseResult:
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        kw["images_without_neighbours"] = tuple(kw["images_without_neighbours"])
+        kw["image_size_px"] = tuple(kw["image_size_px"])
+        return cls(**kw)
+
+
+def read_dense_result(stage_dir: Path) -> DenseResult:
+    """Read ``dense.json`` of a finished dense stage folder."""
+    path = Path(stage_dir) / DENSE_SUMMARY_FILE
+    return DenseResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+
+
+class _Clock:
+    """Wall and CPU seconds (all threads of this process) per named step."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+
+    def __call__(self, name: str) -> _Step:
+        return _Step(self, name)
+
+
+class _Step:
+    def __init__(self, clock: _Clock, name: str) -> None:
+        self.clock, self.name = clock, name
+
+    def __enter__(self) -> None:
+        self.t0, self.c0 = time.perf_counter(), time.process_time()
+
+    def __exit__(self, *exc: object) -> None:
+        self.clock.timings[f"{self.name}_s"] = time.perf_counter() - self.t0
+        self.clock.timings[f"{self.name}_cpu_s"] = time.process_time() - self.c0
+
+
+def _resolve_method(method: str) -> str:
+    if method == "auto":
+        return "cuda" if pycolmap.has_cuda else "cpu"
+    if method == "cuda" and not pycolmap.has_cuda:
+        raise DenseError(
+            "method 'cuda' was asked for but this pycolmap build has no CUDA "
+            "(pycolmap.has_cuda is False); use method 'auto' or 'cpu', or install a CUDA "
+            "build of pycolmap"
+        )
+    return method
+
+
+def _view(rec: pycolmap.Reconstruction, image_id: int) -> PinholeView:
+    im = rec.image(image_id)
+    cam = rec.camera(im.camera_id)
+    pose = im.cam_from_world()
+    return PinholeView(
+        K=np.asarray(cam.calibration_matrix(), float),
+        R=np.asarray(pose.rotation.matrix(), float),
+        t=np.asarray(pose.translation, float).reshape(3),
+        width=int(cam.width),
+        height=int(cam.height),
+    )
+
+
+def _point_depths(rec: pycolmap.Reconstruction, image_id: int) -> dict[int, float]:
+    """Sparse point id to its depth in the image (positive depths only)."""
+    im = rec.image(image_id)
+    ids = [p.point3D_id for p in im.points2D if p.has_point3D()]
+    if not ids:
+        return {}
+    xyz = np.array([rec.points3D[i].xyz for i in ids], dtype=float)
+    view = _view(rec, image_id)
+    z = (xyz @ view.R.T + view.t)[:, 2]
+    return {i: float(d) for i, d in zip(ids, z, strict=True) if d > 0}
+
+
+def _depth_range(depths: list[float], margin: float) -> tuple[float, float]:
+    """2nd-98th percentile of sparse-point depths, widened by ``margin``; (0, 0) if too few."""
+    if len(depths) < 5:
+        return 0.0, 0.0
+    lo, hi = np.percentile(depths, [2, 98])
+    return float(lo * (1 - margin)), float(hi * (1 + margin))
+
+
+def _combine(depths: list[np.ndarray], rel_tol: float) -> np.ndarray:
+    """Keep a depth where at least two pairs agree (one pair: as is); 0 elsewhere."""
+    if len(depths) == 1:
+        return depths[0]
+    stack = np.stack(depths)
+    valid = stack > 0
+    masked = np.where(valid, stack, np.nan)
+    with warnings.catch_warnings():  # all-NaN pixels (no pair matched) are expected
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(masked, axis=0)
+    agree = valid & (np.abs(stack - med[None]) <= rel_tol * med[None])
+    n_agree = agree.sum(axis=0)
+    mean = np.where(agree, stack, 0.0).sum(axis=0) / np.maximum(n_agree, 1)
+    return np.where(n_agree >= 2, mean, 0.0).astype(np.float32)
+
+
+def _write_cfgs(ws: Path, neighbours: Mapping[str, list[Neighbour]], fused: list[str]) -> None:
+    lines = []
+    for name, nbs in neighbours.items():
+        if nbs:
+            lines += [name, ", ".join(n.name for n in nbs)]
+    (ws / "stereo" / "patch-match.cfg").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (ws / "stereo" / "fusion.cfg").write_text("\n".join(fused) + "\n", encoding="utf-8")
+
+
+def _cpu_depth_maps(
+    ws: Path,
+    rec: pycolmap.Reconstruction,
+    neighbours: Mapping[str, list[Neighbour]],
+    config: DenseConfig,
+) -> dict[str, float]:
+    """Depth and normal maps of every image with neighbours; returns valid-pixel shares."""
+    by_name = {rec.image(i).name: i for i in rec.reg_image_ids()}
+    gray_cache: dict[str, np.ndarray] = {}
+
+    def gray(name: str) -> np.ndarray:
+        if name not in gray_cache:
+            if len(gray_cache) > 4 * (config.num_neighbours + 1):
+                gray_cache.pop(next(iter(gray_cache)))
+            img = cv2.imread(str(ws / "images" / name), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise DenseError(f"cannot read the undistorted image {ws / 'images' / name}")
+            gray_cache[name] = img
+        return gray_cache[name]
+
+    shares: dict[str, float] = {}
+    todo = [n for n in sorted(neighbours) if neighbours[n]]
+    for k, name in enumerate(todo, start=1):
+        ref_id = by_name[name]
+        ref = _view(rec, ref_id)
+        ref_depths = _point_depths(rec, ref_id)
+        pair_depths = []
+        for nb in neighbours[name]:
+            src_id = by_name[nb.name]
+            shared = set(ref_depths) & set(_point_depths(rec, src_id))
+            # The range of the points both images see: tighter than the image's own range.
+            near, far = _depth_range([ref_depths[i] for i in shared], config.depth_margin)
+            if not far > near > 0:
+                continue
+            pair_depths.append(
+                depth_from_pair(
+                    gray(name),
+                    gray(nb.name),
+                    ref,
+                    _view(rec, src_id),
+                    (near, far),
+                    block_size_px=config.sgbm_block_size_px,
+                    uniqueness_pct=config.sgbm_uniqueness_pct,
+                    max_disparities_px=config.max_disparities_px,
+                    speckle_window_px=config.sgbm_speckle_window_px,
+                )
+            )
+        depth = (
+            _combine(pair_depths, config.pair_consistency)
+            if pair_depths
+            else np.zeros((ref.height, ref.width), np.float32)
+        )
+        normals = normals_from_depth(depth, ref.K)
+        depth[~np.any(normals != 0, axis=-1)] = 0.0
+        for path, arr in (
+            (depth_map_path(ws, name), depth),
+            (normal_map_path(ws, name), normals),
+        ):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_colmap_array(path, arr)
+        shares[name] = float(np.mean(depth > 0))
+        log.info("depth map %d/%d %s: %.0f%% of pixels", k, len(todo), name, 100 * shares[name])
+    return shares
+
+
+def _cuda_depth_maps(ws: Path, config: DenseConfig) -> None:
+    opts = pycolmap.PatchMatchOptions()
+    opts.max_image_size = config.max_image_size_px
+    opts.geom_consistency = True
+    opts.num_threads = config.num_threads
+    pycolmap.patch_match_stereo(ws, workspace_format="COLMAP", options=opts)
+
+
+def run_dense(
+    sparse_stage_dir: Path,
+    images_dir: Path,
+    out_dir: Path,
+    config: DenseConfig | str = "default",
+) -> DenseResult:
+    """Dense point cloud of a sparse-reconstruction stage; writes into ``out_dir``.
+
+    Parameters
+    ----------
+    sparse_stage_dir : path
+        A finished sparse stage folder (``model/``, ``georeference.json``).
+    images_dir : path
+        The photos the sparse model was made from (names as in the model).
+    out_dir : path
+        An empty folder (the store swaps it in whole when this returns).
+    config : DenseConfig or str
+        A config or the name of a preset in ``DENSE_PRESETS``.
+
+    Returns
+    -------
+    DenseResult
+
+    Raises
+    ------
+    DenseError
+        Fewer than two registered images, no image with a usable neighbour (no overlap),
+        all depth maps empty, or a fused cloud with almost no points; the message says
+        what to check.
+    """
+    if isinstance(config, str):
+        config = DENSE_PRESETS[config]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clock = _Clock()
+    method = _resolve_method(config.method)
+    cv2.setNumThreads(config.num_threads if config.num_threads > 0 else (os.cpu_count() or 1))
+    model = load_sparse_model(sparse_stage_dir)
+    rec = model.reconstruction
+    reg_names = sorted(rec.image(i).name for i in rec.reg_image_ids())
+    if len(reg_names) < 2:
+        raise DenseError(
+            f"the sparse model has {len(reg_names)} registered image(s); dense stereo needs at "
+            "least two overlapping images. Check the sparse stage (images left out and why)."
+        )
+    with clock("neighbours"):
+        neighbours = select_neighbours(
+            rec,
+            num_neighbours=config.num_neighbours,
+            min_shared_points=config.min_shared_points,
+            min_angle_deg=config.min_triangulation_angle_deg,
+            max_angle_deg=config.max_triangulation_angle_deg,
+            best_angle_deg=config.best_triangulation_angle_deg,
+            max_view_angle_deg=config.max_view_angle_deg,
+            min_baseline_axis_angle_deg=config.min_baseline_axis_angle_deg,
+        )
+    with_nb = [n for n in reg_names if neighbours[n]]
+    without = tuple(n for n in reg_names if not neighbours[n])
+    if len(with_nb) < 2:
+        raise DenseError(
+            f"only {len(with_nb)} of {len(reg_names)} registered images have a stereo neighbour "
+            f"(>= {config.min_shared_points} shared sparse points seen at a triangulation angle "
+            f"of {config.min_triangulation_angle_deg}-{config.max_triangulation_angle_deg} deg): "
+            "the images do not overlap enough for depth maps. Fly with more overlap (60-80 %) "
+            "and a sideways baseline between neighbouring photos."
+        )
+    if without:
+        log.warning("%d images have no usable neighbour: %s", len(without), ", ".join(without))
+    log_path = out_dir / LOG_FILE
+    with clock("undistort"), colmap_log(log_path):
+        uopts = pycolmap.UndistortCameraOptions()
+        uopts.max_image_size = config.max_image_size_px
+        pycolmap.undistort_images(
+            out_dir,
+            model.stage_dir / "model",
+            images_dir,
+            image_names=reg_names,
+            output_type="COLMAP",
+            undistort_options=uopts,
+            num_threads=config.num_threads,
+        )
+    urec = pycolmap.Reconstruction(out_dir / "sparse")
+    (out_dir / "stereo" / "depth_maps").mkdir(parents=True, exist_ok=True)
+    (out_dir / "stereo" / "normal_maps").mkdir(parents=True, exist_ok=True)
+    _write_cfgs(out_dir, {n: neighbours[n] for n in reg_names}, with_nb)
+    with clock("depth"):
+        if method == "cuda":
+            with colmap_log(log_path):
+                _cuda_depth_maps(out_dir, config)
+            shares = {n: 1.0 for n in with_nb}
+        else:
+            shares = _cpu_depth_maps(out_dir, urec, neighbours, config)
+    n_depth = sum(1 for s in shares.values() if s > 0)
+    if n_depth == 0:
+        raise DenseError(
+            f"all {len(with_nb)} depth maps are empty: no pixel matched between neighbouring "
+            "images. Likely causes: textureless or overexposed surfaces, motion blur, or "
+            "a sparse model whose poses are wrong (check its reprojection error)."
+        )
+    fused_list = [n for n in with_nb if shares.get(n, 0) > 0]
+    _write_cfgs(out_dir, {n: neighbours[n] for n in reg_names}, fused_list)
+    with clock("fusion"), colmap_log(log_path):
+        fopts = pycolmap.StereoFusionOptions()
+        fopts.num_threads = config.num_threads
+        fopts.min_num_pixels = min(config.fusion_min_num_pixels, len(fused_list))
+        fopts.max_reproj_error = config.fusion_max_reproj_error_px
+        fopts.max_depth_error = config.fusion_max_depth_error
+        fopts.max_normal_error = config.fusion_max_normal_error_deg
+        fopts.max_image_size = config.max_image_size_px
+        fused_tmp = out_dir / f".{FUSED_FILE}.partial"
+        pycolmap.stereo_fusion(
+            fused_tmp,
+            out_dir,
+            workspace_format="COLMAP",
+            input_type="geometric",
+            options=fopts,
+            output_type="PLY",
+        )
+        n_points = _ply_vertex_count(fused_tmp)
+    if n_points < MIN_FUSED_POINTS:
+        raise DenseError(
+            f"fusion kept {n_points} points from {n_depth} depth maps: the depth maps do not "
+            "agree across views. Check the sparse model's poses and the image overlap; with "
+            f"few images lower fusion_min_num_pixels (now {fopts.min_num_pixels})."
+        )
+    os.replace(fused_tmp, out_dir / FUSED_FILE)
+    for script in out_dir.glob("run-colmap-*.sh"):
+        script.unlink()
+    sizes = [(urec.camera(urec.image(i).camera_id)) for i in urec.reg_image_ids()]
+    mp = float(np.mean([c.width * c.height for c in sizes]) / 1e6)
+    t = clock.timings
+    cpu_dense = t["depth_cpu_s"] + t["fusion_cpu_s"]
+    t["cpu_total_s"] = sum(v for k, v in t.items() if k.endswith("_cpu_s"))
+    t["wall_total_s"] = sum(v for k, v in t.items() if k.endswith("_s") and "cpu" not in k)
+    t["cpu_per_image_s"] = cpu_dense / len(fused_list)
+    t["cpu_per_megapixel_s"] = cpu_dense / (len(fused_list) * mp)
+    result = DenseResult(
+        config_name=config.name,
+        config_hash=config.hash,
+        method=method,
+        n_images=len(reg_names),
+        n_depth_maps=n_depth,
+        images_without_neighbours=without,
+        image_size_px=(max(c.width for c in sizes), max(c.height for c in sizes)),
+        megapixels_per_image=mp,
+        valid_depth_fraction=float(np.mean(list(shares.values()))),
+        n_points=n_points,
+        neighbours={n: [dataclasses.asdict(nb) for nb in neighbours[n]] for n in reg_names},
+        timings_s=t,
+        files={
+            "fused": FUSED_FILE,
+            "images": "images",
+            "sparse": "sparse",
+            "depth_maps": "stereo/depth_maps",
+            "normal_maps": "stereo/normal_maps",
+            "summary": DENSE_SUMMARY_FILE,
+            "log": LOG_FILE,
+        },
+    )
+    write_text_atomic(out_dir / DENSE_SUMMARY_FILE, json.dumps(result.to_dict(), indent=2))
+    shutil.rmtree(out_dir / "stereo" / "consistency_graphs", ignore_errors=True)
+    return result
+
+
+def _ply_vertex_count(path: Path) -> int:
+    if not path.is_file():
+        return 0
+    with open(path, "rb") as fh:
+        for raw in fh:
+            line = raw.decode("ascii", "replace").strip()
+            if line.startswith("element vertex"):
+                return int(line.split()[-1])
+            if line == "end_header":
+                break
+    return 0
