@@ -84,3 +84,61 @@ def test_growth_against_an_unfinished_inspection_is_refused(instance, tmp_path):
     failure = next(e for e in result.all_events if e.event_type_value == "STEP_FAILURE")
     assert "cannot be the baseline" in failure.step_failure_data.error.message
     assert not (tmp_path / "store" / "BR-0001" / "2026-05-01" / "growth_diffs").exists()
+
+
+def _store_with_cloud(tmp_path):
+    """A store whose inspection has a finished georeferenced cloud (a synthetic girder
+    bridge's surfaces, no rendering) and sparse georeference."""
+    import json
+
+    import numpy as np
+    import open3d as o3d
+    import pyproj
+
+    from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
+    from bridge_pipeline.synthetic.bridges import build_scene
+    from bridge_pipeline.synthetic.truth import surface_points
+
+    scene = build_scene("girder", np.random.default_rng(3))
+    sp = surface_points(scene, np.random.default_rng(0), density_per_m2=100.0)
+    store = LocalArtifactStore(tmp_path / "store")
+    key = InspectionKey("BR-0001", "2026-05-01")
+    with store.write_stage(key, "georeferenced_cloud") as out:
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sp["xyz_world_m"]))
+        pcd.normals = o3d.utility.Vector3dVector(sp["normal_world"].astype(float))
+        pcd.colors = o3d.utility.Vector3dVector(np.full((len(sp["xyz_world_m"]), 3), 0.5))
+        o3d.io.write_point_cloud(str(out / "cloud_local.ply"), pcd)
+    with store.write_stage(key, "sparse_reconstruction") as out:
+        geo = {
+            "georeferenced": True,
+            "epsg": 32613,
+            "crs_wkt": pyproj.CRS.from_epsg(32613).to_wkt(),
+            "origin_crs_m": [500000.0, 4400000.0, 1500.0],
+        }
+        (out / "georeference.json").write_text(json.dumps(geo))
+    return store.stage_dir(key, "element_labels")
+
+
+def test_element_labels_auto_path_and_a_bad_recipe(instance, tmp_path):
+    from bridge_pipeline.orchestration.assets import element_labels
+
+    folder = _store_with_cloud(tmp_path)
+    result = _materialize(instance, tmp_path, [element_labels])
+    assert result.success
+    meta = result.asset_materializations_for_node("element_labels")[0].metadata
+    assert meta["method"].value == "auto" and meta["elements"].value >= 10
+    table = pd.read_parquet(folder / "elements.parquet")
+    assert 12 in set(table["aashto_element"].dropna().astype(int))  # the deck
+    bad = _materialize(
+        instance,
+        tmp_path,
+        [element_labels],
+        run_config={
+            "ops": {"element_labels": {"config": {"recipe_yaml": "steps:\n  - {op: kmeans}\n"}}}
+        },
+        raise_on_error=False,
+    )
+    assert not bad.success
+    failure = next(e for e in bad.all_events if e.event_type_value == "STEP_FAILURE")
+    assert "kmeans" in failure.step_failure_data.error.message
+    assert (folder / "elements.parquet").is_file()  # the earlier result is kept

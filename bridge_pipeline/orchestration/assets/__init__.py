@@ -5,6 +5,7 @@ from bridge_pipeline.orchestration.assets.dense_reconstruction import (
     dense_reconstruction,
     georeferenced_cloud,
 )
+from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.assets.growth_diffs import growth_diffs
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
@@ -14,6 +15,7 @@ ALL_ASSETS = [
     sparse_reconstruction,
     dense_reconstruction,
     georeferenced_cloud,
+    element_labels,
     defect_masks,
     growth_diffs,
 ]
@@ -22,6 +24,7 @@ __all__ = [
     "ALL_ASSETS",
     "defect_masks",
     "dense_reconstruction",
+    "element_labels",
     "flight_images",
     "georeferenced_cloud",
     "growth_diffs",

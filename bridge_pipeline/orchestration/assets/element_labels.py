@@ -1,0 +1,107 @@
+"""Asset ``element_labels``: every point of the cloud on a named AASHTO element.
+
+A thin adapter over :func:`bridge_pipeline.elements.run_elements`. The recipe (the
+report's ordered segmentation steps and the cluster names) is the bridge's
+``<store>/<bridge>/elements.yaml`` when a person has written one, or YAML pasted into the
+launchpad config (which wins); without either the automatic path names the elements from
+geometry. Labels carry over from the bridge's previous labelled inspection. Editing
+``elements.yaml`` does not mark partitions stale by itself: rematerialize the bridge's
+partitions (its hash is in the metadata of each materialization).
+"""
+
+import dataclasses
+import hashlib
+import json
+
+from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
+from pydantic import Field
+
+from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
+from bridge_pipeline.orchestration.assets.dense_reconstruction import (
+    CLOUD_STAGE,
+    georeferenced_cloud,
+)
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.metadata import image_md
+from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.resources import StoreResource
+
+STAGE = "element_labels"
+RECIPE_FILE = "elements.yaml"
+_CONFIG_HASH = hashlib.sha256(
+    json.dumps(dataclasses.asdict(ElementsConfig()), sort_keys=True).encode()
+).hexdigest()[:8]
+
+
+class ElementLabelsConfig(Config):
+    recipe_yaml: str = Field(
+        default="",
+        description="a whole segmentation recipe (YAML); wins over the bridge's elements.yaml",
+    )
+    carry_over: bool = Field(
+        default=True, description="take labels from the bridge's previous labelled inspection"
+    )
+
+
+@asset(
+    partitions_def=inspection_partitions,
+    deps=[georeferenced_cloud],
+    code_version=f"1-{_CONFIG_HASH}",
+    group_name="elements",
+    kinds={"las", "parquet"},
+    description="Cloud labelled by element (LAS classification + element_id, PLY) and the "
+    "element table with AASHTO numbers and quantities (m2 / sq ft, m / ft, each).",
+)
+def element_labels(
+    context: AssetExecutionContext, config: ElementLabelsConfig, store: StoreResource
+) -> MaterializeResult:
+    key = inspection_key(context)
+    st = store.get()
+    recipe_path = st.root / key.bridge / RECIPE_FILE
+    prev = st.previous_inspection(key, (STAGE, SPARSE_STAGE)) if config.carry_over else None
+    try:
+        with st.write_stage(key, STAGE) as out:
+            result = run_elements(
+                st.stage_dir(key, CLOUD_STAGE),
+                st.stage_dir(key, SPARSE_STAGE),
+                out,
+                recipe_path=recipe_path,
+                recipe_override=config.recipe_yaml or None,
+                previous_dir=st.stage_dir(prev, STAGE) if prev else None,
+                previous_sparse_dir=st.stage_dir(prev, SPARSE_STAGE) if prev else None,
+                config=ElementsConfig(),
+            )
+    except RecipeError as exc:
+        raise Failure(f"element recipe: {exc}", allow_retries=False) from exc
+    s = result.summary
+    folder = st.stage_dir(key, STAGE)
+    previews = {
+        name: image_md(folder / s["files"][name], title=name)
+        for name in ("preview_top", "preview_side")
+        if name in s.get("files", {}) and (folder / s["files"][name]).is_file()
+    }
+    return MaterializeResult(
+        metadata={
+            "method": s.get("method", ""),
+            "recipe_source": s.get("recipe_source") or "none (automatic)",
+            "recipe_hash": s.get("recipe_hash") or "",
+            "recipe_file": str(recipe_path),
+            "previous_inspection": str(prev) if prev else "none",
+            "carry_over_share": float(s.get("carry_over_share") or 0.0),
+            "points": int(s.get("point_count", 0)),
+            "bridge_points": int(s.get("bridge_point_count", 0)),
+            "elements": int(s.get("element_count", 0)),
+            "element_table": MetadataValue.md(_table_md(result.table)),
+            **previews,
+        }
+    )
+
+
+def _table_md(rows: list[dict]) -> str:
+    head = "| id | name | AASHTO | quantity | points |\n|---|---|---|---|---|\n"
+    body = "".join(
+        f"| {r.get('element_id', '')} | {r.get('name', '')} | {r.get('aashto_element', '') or ''}"
+        f" | {r.get('quantity', '')} {r.get('unit', '')} | {r.get('point_count', '')} |\n"
+        for r in rows[:60]
+    )
+    return head + body

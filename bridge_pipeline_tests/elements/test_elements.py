@@ -1,0 +1,158 @@
+"""Element identification on a small synthetic bridge cloud (no rendering)."""
+
+from __future__ import annotations
+
+import json
+
+import laspy
+import numpy as np
+import pytest
+
+from bridge_pipeline.elements import (
+    ElementsConfig,
+    PreviousLabels,
+    RecipeError,
+    parse_recipe,
+    read_labelled,
+    run_elements,
+    segment,
+)
+from bridge_pipeline.synthetic.bridges import build_scene
+from bridge_pipeline.synthetic.truth import surface_points
+
+
+def _cloud(family: str, seed: int = 3, density: float = 100.0):
+    scene = build_scene(family, np.random.default_rng(seed))
+    sp = surface_points(scene, np.random.default_rng(0), density_per_m2=density)
+    return scene, sp["xyz_world_m"], sp["normal_world"].astype(float), sp["element_index"]
+
+
+def _accuracy(scene, truth, labels, n_elements):
+    is_bridge = np.array([e.is_bridge for e in scene.elements])[truth]
+    mapped = np.full(n_elements, -2)
+    for i in range(n_elements):
+        m = labels == i
+        if m.any():
+            mapped[i] = np.bincount(truth[m]).argmax()
+    pred = np.where(labels >= 0, mapped[np.maximum(labels, 0)], -1)
+    return float(np.where(is_bridge, pred == truth, labels < 0).mean())
+
+
+@pytest.mark.parametrize("family", ["girder", "slab"])
+def test_auto_path_accuracy_and_quantities(family):
+    scene, xyz, nrm, truth = _cloud(family)
+    seg = segment(xyz, nrm)
+    assert seg.method == "auto"
+    assert _accuracy(scene, truth, seg.labels, len(seg.elements)) > 0.99
+    rows = {r["type"]: r for r in seg.table}
+    deck = scene.elements[0]
+    true_area = sum(s.area_m2 for s in deck.surfaces if s.role == "top")
+    got = rows["deck" if family == "girder" else "slab"]["quantity_metric"]
+    assert got == pytest.approx(true_area, rel=0.03)
+    rail = next(e for e in scene.elements if e.type == "railing")
+    assert rows["railing"]["quantity_metric"] == pytest.approx(rail.length_m, rel=0.03)
+
+
+@pytest.mark.parametrize(
+    ("recipe", "match"),
+    [
+        ({"steps": [{"op": "kmeans", "k": 2}]}, r"steps\[0\]: unknown step 'kmeans'"),
+        ({"steps": [{"op": "gmm", "name": "p", "k": 0}]}, r"steps\[0\] \(gmm 'p'\): k must"),
+        ({"steps": [{"op": "gmm", "k": 2, "on": "deck"}]}, r"on='deck' names no cluster"),
+        (
+            {"steps": [{"op": "gmm", "name": "p", "k": 2}], "labels": {"q.0": {"type": "deck"}}},
+            r"labels\['q.0'\]: no step makes",
+        ),
+        ("steps: [", "not valid YAML"),
+    ],
+)
+def test_recipe_errors_name_the_entry(recipe, match):
+    with pytest.raises(RecipeError, match=match):
+        parse_recipe(recipe)
+
+
+def test_recipe_runtime_errors():
+    _, xyz, nrm, _ = _cloud("girder", density=5.0)
+    far = parse_recipe(
+        {"steps": [{"op": "normal_region", "name": "deck", "seed_xyz": [500, 0, 0]}]}
+    )
+    with pytest.raises(RecipeError, match=r"steps\[0\] \(normal_region 'deck'\): seed_xyz"):
+        segment(xyz, nrm, recipe=far)
+    big = parse_recipe({"steps": [{"op": "gmm", "name": "p", "k": len(xyz) + 1}]})
+    with pytest.raises(RecipeError, match=r"steps\[0\] \(gmm 'p'\): k=\d+ is larger"):
+        segment(xyz, nrm, recipe=big)
+
+
+def test_recipe_path_runs_and_names_clusters():
+    _, xyz, nrm, _ = _cloud("girder", density=30.0)
+    top = xyz[np.argmax(xyz[:, 2] * (nrm[:, 2] > 0.9) * (np.abs(xyz[:, :2]).sum(1) < 3))]
+    r = parse_recipe(
+        {
+            "steps": [
+                {"op": "normal_region", "name": "deck", "seed_xyz": top.tolist(), "radius_m": 0.5},
+                {"op": "gmm", "name": "part", "k": 2, "covariance_type": "full"},
+                {"op": "agglomerative", "name": "sup", "on": "part.0", "n": 3},
+            ],
+            "labels": {"deck": {"element_id": "deck", "name": "Deck", "type": "deck"}},
+        }
+    )
+    seg = segment(xyz, nrm, recipe=r, config=ElementsConfig(max_fit_points=2000))
+    assert seg.method == "recipe" and [e.element_id for e in seg.elements] == ["deck"]
+    assert (seg.labels == 0).sum() > 0.1 * len(xyz)
+
+
+def test_carry_over_keeps_ids(tmp_path):
+    _, xyz, nrm, _ = _cloud("girder")
+    first = segment(xyz, nrm)
+    prev = PreviousLabels(xyz=xyz + 0.01, labels=first.labels, elements=first.elements)
+    again = segment(xyz, nrm, previous=prev)
+    assert again.carry_over_share == pytest.approx(1.0)
+    assert [e.element_id for e in again.elements] == [e.element_id for e in first.elements]
+    assert (again.labels == first.labels).mean() > 0.999
+    half = xyz[:, 0] < 0
+    part = PreviousLabels(xyz=xyz[half], labels=first.labels[half], elements=first.elements)
+    assert segment(xyz, nrm, previous=part).carry_over_share == pytest.approx(half.mean(), abs=0.02)
+
+
+def _write_cloud(folder, xyz, nrm):
+    import open3d as o3d
+
+    folder.mkdir(parents=True)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    pcd.normals = o3d.utility.Vector3dVector(nrm)
+    pcd.colors = o3d.utility.Vector3dVector(np.full_like(xyz, 0.5))
+    o3d.io.write_point_cloud(str(folder / "cloud_local.ply"), pcd)
+
+
+def test_run_elements_outputs(tmp_path):
+    _, xyz, nrm, _ = _cloud("girder")
+    _write_cloud(tmp_path / "cloud", xyz, nrm)
+    sparse = tmp_path / "sparse"
+    sparse.mkdir()
+    geo = {
+        "georeferenced": True,
+        "epsg": 32613,
+        "crs_wkt": __import__("pyproj").CRS.from_epsg(32613).to_wkt(),
+        "origin_crs_m": [500000.0, 4400000.0, 1500.0],
+    }
+    (sparse / "georeference.json").write_text(json.dumps(geo))
+    out = tmp_path / "out"
+    res = run_elements(tmp_path / "cloud", sparse, out)
+    names = {p.name for p in out.iterdir()}
+    assert not [n for n in names if n.startswith(".partial-")]
+    assert set(res.summary["files"].values()) <= names and "elements.json" in names
+    las = laspy.read(out / "labelled.las")
+    assert las.header.parse_crs().to_epsg() == 32613
+    assert np.asarray(las.x).min() > 499000
+    assert set(np.unique(las.classification)) >= {17}
+    _, lab2 = read_labelled(out)
+    assert np.array_equal(np.asarray(las.element_id), lab2)
+    assert res.summary["method"] == "auto"
+    # an edited recipe file wins and its hash goes into the summary
+    (tmp_path / "elements.yaml").write_text(
+        "steps:\n  - {op: gmm, name: part, k: 2}\nlabels:\n  part.0: {type: deck}\n"
+    )
+    res2 = run_elements(
+        tmp_path / "cloud", sparse, tmp_path / "out2", recipe_path=tmp_path / "elements.yaml"
+    )
+    assert res2.summary["method"] == "recipe" and len(res2.summary["recipe_hash"]) == 16
