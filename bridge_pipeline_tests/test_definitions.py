@@ -20,6 +20,10 @@ def test_definitions_load_and_validate():
     job = defs.resolve_job_def("inspection_job")
     assert job.partitions_def == inspection_partitions
     assert defs.resolve_sensor_def("flight_upload_sensor").job_name == "inspection_job"
+    in_job = {k.to_user_string() for k in job.asset_layer.executable_asset_keys}
+    assert {"flight_images", "sparse_reconstruction", "dense_reconstruction"} <= in_job
+    assert {"georeferenced_cloud", "defect_masks", "growth_diffs"} <= in_job
+    assert "element_labels" not in in_job  # on demand until dense covers the deck
 
 
 def test_every_stage_asset_uses_the_inspection_partitions():
