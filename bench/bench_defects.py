@@ -152,6 +152,29 @@ def timed(fn, repeats):
     return statistics.median(times), min(times)
 
 
+def stage_throughput(big: np.ndarray, n_photos: int) -> None:
+    """The stage as the asset runs it: ``n_photos`` 12 MP JPEGs read, detected, masks,
+    overlays and the table written; wall seconds per photo with 1 and 2 workers."""
+    from bridge_pipeline.defects import process_images
+
+    with tempfile.TemporaryDirectory(prefix="bench_defects_stage_") as tmp:
+        paths = []
+        for i in range(n_photos):
+            # a different crop order per photo, so no two inputs are identical
+            photo = np.roll(big, shift=(i * 389, i * 577), axis=(0, 1))
+            paths.append(Path(tmp) / f"P{i:03d}.jpg")
+            cv2.imwrite(str(paths[-1]), photo, [cv2.IMWRITE_JPEG_QUALITY, 92])
+        print(f"stage (process_images) on {n_photos} photos of {big.shape[1]}x{big.shape[0]}:")
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            process_images(paths, Path(tmp) / f"out{workers}", workers=workers)
+            wall = time.perf_counter() - t0
+            print(
+                f"  {workers} worker(s): {wall:6.1f} s, {wall / n_photos:5.2f} s per photo "
+                "(including JPEG decoding and writing masks, overlays, table)"
+            )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -161,6 +184,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-report", action="store_true", help="skip the slow report detector")
     ap.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
     ap.add_argument("--timing-only", action="store_true", help="only the 12 MP timings")
+    ap.add_argument("--stage-photos", type=int, default=8, help="photos in the stage timing")
     ap.add_argument(
         "--update-sidecar",
         action="store_true",
@@ -218,6 +242,7 @@ def main(argv=None) -> int:
     if not args.skip_report:
         med, low = timed(lambda: detect_defects(big, report_cfg), 1)
         print(f"  report, full detect_defects               : {med:6.2f} s")
+    stage_throughput(big, args.stage_photos)
     print(f"load average after: {os.getloadavg()[0]:.1f}")
     return 0
 

@@ -17,9 +17,12 @@ leaves the previous complete result or nothing, never half a folder)::
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import logging
+import multiprocessing
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -180,6 +183,49 @@ def _output_names(paths: Sequence[Path], names: Sequence[str] | None) -> list[st
     return out
 
 
+def _n_workers(workers: int | None, n_jobs: int) -> int:
+    if workers is None:
+        workers = min(os.cpu_count() or 1, 4)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    return max(1, min(workers, n_jobs))
+
+
+_BLAS_LIMIT: Any = None
+
+
+def _worker_init() -> None:
+    # one thread per worker process: the processes, not OpenCV's or BLAS's threads, use
+    # the cores (threadpoolctl comes with scikit-learn)
+    cv2.setNumThreads(1)
+    from threadpoolctl import threadpool_limits
+
+    global _BLAS_LIMIT
+    _BLAS_LIMIT = threadpool_limits(1)  # kept: the limit lasts while the object lives
+
+
+def _detect_one(
+    path: str,
+    name: str,
+    tmp: str,
+    write_overlays: bool,
+    config: DetectorConfig,
+    *,
+    model: Any = None,
+) -> tuple[str, list[dict[str, Any]], int]:
+    """Detect in one photo and write its mask (and overlay); return its table rows."""
+    image = read_image(path)
+    det = detect_defects(image, config, name=name, model=model)
+    write_mask_png(Path(tmp) / "masks" / f"{name}.png", det.mask)
+    if write_overlays:
+        _write_jpeg(Path(tmp) / "overlays" / f"{name}.jpg", draw_overlay(image, det))
+    return name, det.defects, int(np.count_nonzero(det.mask))
+
+
+def _detect_one_job(job: tuple) -> tuple[str, list[dict[str, Any]], int]:
+    return _detect_one(*job)
+
+
 def process_images(
     image_paths: Sequence[str | Path],
     out_dir: str | Path,
@@ -188,6 +234,7 @@ def process_images(
     *,
     names: Sequence[str] | None = None,
     write_overlays: bool = True,
+    workers: int | None = None,
 ) -> DefectRunSummary:
     """Detect and measure defects in photos and write the stage's outputs.
 
@@ -205,6 +252,10 @@ def process_images(
         file stems, which must then be unique.
     write_overlays : bool
         Also write ``overlays/<name>.jpg``.
+    workers : int, optional
+        Photos processed at the same time, each in its own process (one OpenCV thread
+        each). Default: the CPU count, at most 4 and at most the number of photos; 1 runs
+        everything in this process. The table's row order does not depend on it.
 
     Returns
     -------
@@ -235,18 +286,32 @@ def process_images(
         (tmp / "masks").mkdir()
         if write_overlays:
             (tmp / "overlays").mkdir()
-        for i, (path, name) in enumerate(zip(paths, out_names, strict=True)):
-            image = read_image(path)
-            det = detect_defects(image, config, name=name, model=model)
-            write_mask_png(tmp / "masks" / f"{name}.png", det.mask)
-            if write_overlays:
-                _write_jpeg(tmp / "overlays" / f"{name}.jpg", draw_overlay(image, det))
-            rows.extend(det.defects)
-            with_defects += bool(det.defects)
-            defect_px += int(np.count_nonzero(det.mask))
-            log.debug("%s: %d defects", name, len(det.defects))
-            if progress:
-                progress(i + 1, len(paths), name)
+        jobs = [
+            (str(path), name, str(tmp), write_overlays, config)
+            for path, name in zip(paths, out_names, strict=True)
+        ]
+        n_workers = _n_workers(workers, len(jobs))
+        if n_workers <= 1:
+            results = (_detect_one(*job, model=model) for job in jobs)
+            pool = None
+        else:
+            pool = concurrent.futures.ProcessPoolExecutor(
+                n_workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init,
+            )
+            results = pool.map(_detect_one_job, jobs)
+        try:
+            for i, (name, det_rows, n_px) in enumerate(results):
+                rows.extend(det_rows)
+                with_defects += bool(det_rows)
+                defect_px += n_px
+                log.debug("%s: %d defects", name, len(det_rows))
+                if progress:
+                    progress(i + 1, len(paths), name)
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
         write_defect_table(tmp / "defects.parquet", rows)
         by_type = {t: 0 for t in DEFECT_TYPES}
         for r in rows:
