@@ -9,9 +9,9 @@ no values for *j* or *k*; the defaults here are stated in ``docs/dense.md``.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-from typing import Any, Literal
+from typing import Literal
+
+from bridge_pipeline.core.config import HashedConfig
 
 __all__ = ["DENSE_PRESETS", "DenseConfig"]
 
@@ -19,7 +19,7 @@ Method = Literal["auto", "cpu", "cuda"]
 
 
 @dataclasses.dataclass(frozen=True)
-class DenseConfig:
+class DenseConfig(HashedConfig):
     """Settings of :func:`~bridge_pipeline.dense.run_dense` and ``clean_cloud``.
 
     Attributes
@@ -159,18 +159,6 @@ class DenseConfig:
             value = getattr(self, field)
             if value is not None and not value > 0:
                 raise ValueError(f"{field} must be > 0 or None, got {value!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @property
-    def hash(self) -> str:
-        """12 hex digits over every setting (recorded in the artefact's metadata)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")
-        return hashlib.sha256(blob).hexdigest()[:12]
-
-    def replace(self, **changes: Any) -> DenseConfig:
-        return dataclasses.replace(self, **changes)
 
 
 DENSE_PRESETS: dict[str, DenseConfig] = {

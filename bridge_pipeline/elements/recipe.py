@@ -30,6 +30,8 @@ from typing import Any
 
 import yaml
 
+from bridge_pipeline.core.aashto import AASHTO_ELEMENTS
+
 __all__ = [
     "AASHTO_BY_TYPE",
     "ElementLabel",
@@ -40,20 +42,8 @@ __all__ = [
     "parse_recipe",
 ]
 
-# AASHTO Manual for Bridge Element Inspection: (element number, name, unit)
-AASHTO_BY_TYPE: dict[str, tuple[int | None, str | None, str | None]] = {
-    "deck": (12, "Reinforced Concrete Deck", "sq ft"),
-    "slab": (38, "Reinforced Concrete Slab", "sq ft"),
-    "girder": (110, "Reinforced Concrete Open Girder/Beam", "ft"),
-    "box_girder": (105, "Reinforced Concrete Closed Web/Box Girder", "ft"),
-    "column": (205, "Reinforced Concrete Column", "each"),
-    "pier_wall": (210, "Reinforced Concrete Pier Wall", "ft"),
-    "abutment": (215, "Reinforced Concrete Abutment", "ft"),
-    "pier_cap": (234, "Reinforced Concrete Pier Cap", "ft"),
-    "railing": (331, "Reinforced Concrete Bridge Railing", "ft"),
-    "diaphragm": (None, None, None),
-    "wingwall": (None, None, None),
-}
+# element type -> (AASHTO element number, name, unit); one table for every stage
+AASHTO_BY_TYPE = AASHTO_ELEMENTS
 
 STEP_OPS = ("normal_region", "gmm", "agglomerative")
 _COVARIANCE = ("full", "tied", "diag", "spherical")

@@ -8,9 +8,9 @@ an asset can use it as its code version and record it in the artefact metadata.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
+
+from bridge_pipeline.core.config import HashedConfig
 
 __all__ = ["ALIGNMENT_MODELS", "CODE_VERSION", "GROWTH_PRESETS", "RESPONSES", "GrowthConfig"]
 
@@ -22,7 +22,7 @@ RESPONSES = ("mask", "probability", "blackhat")
 
 
 @dataclasses.dataclass(frozen=True)
-class GrowthConfig:
+class GrowthConfig(HashedConfig):
     """Everything that decides the output of the growth stage.
 
     Attributes
@@ -84,6 +84,8 @@ class GrowthConfig:
         Cells (columns, rows) of the coarse grid on which footprints are compared.
     """
 
+    HASH_DIGITS: ClassVar[int] = 16
+
     alignment_model: Literal["homography", "affine"] = "homography"
     sift_features: int = 8000
     sift_contrast_threshold: float = 0.02
@@ -143,16 +145,9 @@ class GrowthConfig:
         d["pairing_grid"] = list(self.pairing_grid)
         return d
 
-    @property
-    def hash(self) -> str:
-        """16 hex digits over every parameter and :data:`CODE_VERSION`."""
-        payload = {"code_version": CODE_VERSION, "config": self.to_dict()}
-        blob = json.dumps(payload, sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
-
-    def replace(self, **changes: Any) -> GrowthConfig:
-        """A copy with ``changes`` applied (validated)."""
-        return dataclasses.replace(self, **changes)
+    def _hash_payload(self) -> Any:
+        # 16 hex digits over every parameter and CODE_VERSION
+        return {"code_version": CODE_VERSION, "config": self.to_dict()}
 
 
 GROWTH_PRESETS: dict[str, GrowthConfig] = {

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-from typing import Any, Literal
+from typing import Literal
+
+from bridge_pipeline.core.config import HashedConfig
 
 __all__ = ["SPARSE_PRESETS", "SparseConfig"]
 
@@ -15,7 +15,7 @@ CameraModeName = Literal["auto", "single", "per_image"]
 
 
 @dataclasses.dataclass(frozen=True)
-class SparseConfig:
+class SparseConfig(HashedConfig):
     """Settings of :func:`~bridge_pipeline.reconstruction.run_sparse`.
 
     Attributes
@@ -135,18 +135,6 @@ class SparseConfig:
             raise ValueError(f"min_gps_fraction must be in [0, 1], got {self.min_gps_fraction}")
         if not 0.0 <= self.min_model_fraction <= 1.0:
             raise ValueError(f"min_model_fraction must be in [0, 1], got {self.min_model_fraction}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @property
-    def hash(self) -> str:
-        """12 hex digits over every setting (recorded in the artefact's metadata)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")
-        return hashlib.sha256(blob).hexdigest()[:12]
-
-    def replace(self, **changes: Any) -> SparseConfig:
-        return dataclasses.replace(self, **changes)
 
 
 SPARSE_PRESETS: dict[str, SparseConfig] = {

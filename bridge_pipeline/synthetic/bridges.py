@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge_pipeline.core.aashto import AASHTO_ELEMENTS
 from bridge_pipeline.synthetic.geometry import (
     Solid,
     Surface,
@@ -55,20 +56,6 @@ __all__ = [
 
 BRIDGE_FAMILIES = ("girder", "box_girder", "slab")
 
-# element type -> (AASHTO NBE number, name, quantity unit)
-AASHTO_ELEMENTS: dict[str, tuple[int | None, str | None, str | None]] = {
-    "deck": (12, "Reinforced Concrete Deck", "sq ft"),
-    "slab": (38, "Reinforced Concrete Slab", "sq ft"),
-    "girder": (110, "Reinforced Concrete Open Girder/Beam", "ft"),
-    "box_girder": (105, "Reinforced Concrete Closed Web/Box Girder", "ft"),
-    "column": (205, "Reinforced Concrete Column", "each"),
-    "pier_wall": (210, "Reinforced Concrete Pier Wall", "ft"),
-    "abutment": (215, "Reinforced Concrete Abutment", "ft"),
-    "pier_cap": (234, "Reinforced Concrete Pier Cap", "ft"),
-    "railing": (331, "Reinforced Concrete Bridge Railing", "ft"),
-    "diaphragm": (None, None, None),
-    "wingwall": (None, None, None),
-}
 
 # LAS 1.4 classification codes used for the labelled point sample
 LAS_CLASSES: dict[str, int] = {
