@@ -45,6 +45,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from benchtable import Rows, print_table  # noqa: E402
 
 from bridge_pipeline.dense import DENSE_PRESETS, DenseConfig  # noqa: E402
 
@@ -286,29 +289,6 @@ def _row(label: str, res: dict) -> dict:
         "wall_s": res["child_wall_s"],
         "peak_gb": res["peak_kb"] / 1024**2,
     }
-
-
-class Rows(list):
-    def append(self, row: dict) -> None:
-        super().append(row)
-        print("row: " + json.dumps(row, default=str), flush=True)
-
-
-def fmt(v: object) -> str:
-    if isinstance(v, float):
-        return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
-    return str(v)
-
-
-def print_table(rows: list[dict]) -> None:
-    cols: list[str] = []
-    for r in rows:
-        cols += [c for c in r if c not in cols]
-    widths = {c: max(len(c), *(len(fmt(r.get(c, ""))) for r in rows)) for c in cols}
-    print(" | ".join(c.ljust(widths[c]) for c in cols))
-    print("-+-".join("-" * widths[c] for c in cols))
-    for r in rows:
-        print(" | ".join(fmt(r.get(c, "")).ljust(widths[c]) for c in cols))
 
 
 def main() -> int:

@@ -45,6 +45,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from benchtable import Rows, print_table  # noqa: E402
 
 from bridge_pipeline.reconstruction import (  # noqa: E402
     ReconstructionError,
@@ -108,14 +111,6 @@ def score_against_gt(stage_dir: Path, gt: dict[str, dict]) -> dict:
         "median_rotation_error_deg": float(np.median(rot_err)),
         "max_rotation_error_deg": float(np.max(rot_err)),
     }
-
-
-class Rows(list):
-    """Rows, each also printed as one JSON line when added (a long run keeps its figures)."""
-
-    def append(self, row: dict) -> None:
-        super().append(row)
-        print("row: " + json.dumps(row, default=str), flush=True)
 
 
 def run_row(images_dir, names, config, **kw) -> tuple[object, Path, float]:
@@ -470,23 +465,6 @@ def bench_synthetic(
             }
         )
     shutil.rmtree(landing, ignore_errors=True)
-
-
-def fmt(v: object) -> str:
-    if isinstance(v, float):
-        return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
-    return str(v)
-
-
-def print_table(rows: list[dict]) -> None:
-    cols: list[str] = []
-    for r in rows:
-        cols += [c for c in r if c not in cols]
-    widths = {c: max(len(c), *(len(fmt(r.get(c, ""))) for r in rows)) for c in cols}
-    print(" | ".join(c.ljust(widths[c]) for c in cols))
-    print("-+-".join("-" * widths[c] for c in cols))
-    for r in rows:
-        print(" | ".join(fmt(r.get(c, "")).ljust(widths[c]) for c in cols))
 
 
 def main() -> int:
