@@ -328,7 +328,10 @@ def process_images(
             model_sha256=model_sha,
             out_dir=str(out_dir),
         )
-        (tmp / "summary.json").write_text(json.dumps(summary.to_dict(), indent=2) + "\n")
+        # the file sits in the stage folder: no path of its own (the store may move, and
+        # out_dir may be a temporary folder that is renamed when the stage completes)
+        on_disk = {k: v for k, v in summary.to_dict().items() if k != "out_dir"}
+        (tmp / "summary.json").write_text(json.dumps(on_disk, indent=2) + "\n")
     log.info(
         "defects: %d photos, %d defects (%s) in %.1f s",
         summary.images_processed,

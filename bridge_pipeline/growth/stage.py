@@ -426,7 +426,9 @@ def _summary(
 
 
 def _write_summary(tmp: Path, result: GrowthResult, config: GrowthConfig) -> None:
+    # no out_dir on disk: the file sits in the stage folder, which may be renamed or moved
     body = {**result.to_dict(), "config": config.to_dict()}
+    body.pop("out_dir", None)
     (tmp / "growth.json").write_text(json.dumps(body, indent=2) + "\n", encoding="utf-8")
 
 
