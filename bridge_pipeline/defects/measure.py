@@ -31,6 +31,7 @@ __all__ = [
     "measure_and_clean",
     "measure_defects",
     "remove_small_components",
+    "skeleton_length",
     "skeletonize",
 ]
 
@@ -172,7 +173,7 @@ def skeletonize(mask: np.ndarray) -> np.ndarray:
     return img[1:-1, 1:-1].astype(bool)
 
 
-def _skeleton_length(skel: np.ndarray) -> float:
+def skeleton_length(skel: np.ndarray) -> float:
     """Length of a skeleton (px): 1 per edge step, sqrt(2) per diagonal step."""
     s = skel.astype(np.uint8)
     if s.sum() <= 1:
@@ -273,7 +274,7 @@ def measure_and_clean(
             skel = dist == dist.max()
         d_skel = dist[skel]
         widths = np.maximum(2.0 * d_skel - 1.0, 1.0)
-        length = max(_skeleton_length(skel), 1.0)
+        length = max(skeleton_length(skel), 1.0)
         orientation = _orientation_deg(cv2.moments(comp, binaryImage=True))
         contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         contour = max(contours, key=len)

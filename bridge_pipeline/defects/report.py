@@ -25,7 +25,7 @@ import dataclasses
 import cv2
 import numpy as np
 
-__all__ = ["EQ6_KERNEL", "ReportParams", "detect_report"]
+__all__ = ["EQ6_KERNEL", "ReportParams", "detect_report", "report_blackhat"]
 
 # Eq. (6) exactly as printed (its corners are not all equal; kept as written).
 EQ6_KERNEL = np.array(
@@ -84,19 +84,13 @@ class ReportParams:
             raise ValueError("ReportParams.blackhat_shapes_px needs at least one shape")
 
 
-def detect_report(gray: np.ndarray, params: ReportParams | None = None) -> np.ndarray:
-    """Run the section 4.1 chain on one grayscale image.
+def report_blackhat(gray: np.ndarray, params: ReportParams | None = None) -> np.ndarray:
+    """The section 4.1 chain up to the black-hat transform (uint8, same shape).
 
-    Parameters
-    ----------
-    gray : ndarray, shape (H, W), uint8
-        Grayscale photo.
-    params : ReportParams, optional
-
-    Returns
-    -------
-    ndarray, shape (H, W), uint8
-        Defect mask, 0 background, 255 defect.
+    Contrast and brightness correction, non-local-means denoising, the Eq. 6 kernel and
+    the maximum of the black-hat transforms (stretched to the full range when
+    ``params.stretch_blackhat``). :func:`detect_report` goes on from here; growth
+    differencing compares these images between inspections.
     """
     p = params or ReportParams()
     if gray.ndim != 2 or gray.dtype != np.uint8:
@@ -113,6 +107,25 @@ def detect_report(gray: np.ndarray, params: ReportParams | None = None) -> np.nd
         np.maximum(blackhat, cv2.morphologyEx(smoothed, cv2.MORPH_BLACKHAT, se), out=blackhat)
     if p.stretch_blackhat and blackhat.max() > 0:
         blackhat = cv2.normalize(blackhat, None, 0, 255, cv2.NORM_MINMAX)
+    return blackhat
+
+
+def detect_report(gray: np.ndarray, params: ReportParams | None = None) -> np.ndarray:
+    """Run the section 4.1 chain on one grayscale image.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), uint8
+        Grayscale photo.
+    params : ReportParams, optional
+
+    Returns
+    -------
+    ndarray, shape (H, W), uint8
+        Defect mask, 0 background, 255 defect.
+    """
+    p = params or ReportParams()
+    blackhat = report_blackhat(gray, p)
     blurred = cv2.GaussianBlur(blackhat, (p.blur_px, p.blur_px), 0)
     edges = cv2.Canny(blurred, p.canny_low, p.canny_high)
     contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)

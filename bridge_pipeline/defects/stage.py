@@ -34,6 +34,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bridge_pipeline.core.atomic import atomic_dir, atomic_file
+from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.defects.config import CODE_VERSION, DetectorConfig
 from bridge_pipeline.defects.detect import Detection, cached_model, detect_defects
 from bridge_pipeline.defects.imageio import read_image, to_bgr8
@@ -123,12 +124,7 @@ class DefectRunSummary:
 def write_mask_png(path: str | Path, mask: np.ndarray) -> Path:
     """Write a mask as a lossless 8-bit PNG (0 background, 255 defect), atomically."""
     m = np.where(np.asarray(mask) != 0, 255, 0).astype(np.uint8)
-    ok, buf = cv2.imencode(".png", m, [cv2.IMWRITE_PNG_COMPRESSION, 3])
-    if not ok:
-        raise RuntimeError(f"PNG encoding failed for {path}")
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
-    return Path(path)
+    return write_image_atomic(path, m, [cv2.IMWRITE_PNG_COMPRESSION, 3])
 
 
 def draw_overlay(image: np.ndarray, detection: Detection) -> np.ndarray:
@@ -147,11 +143,7 @@ def draw_overlay(image: np.ndarray, detection: Detection) -> np.ndarray:
 
 
 def _write_jpeg(path: Path, image: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
-    if not ok:
-        raise RuntimeError(f"JPEG encoding failed for {path}")
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    write_image_atomic(path, image, [cv2.IMWRITE_JPEG_QUALITY, 90])
 
 
 def write_defect_table(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:

@@ -39,6 +39,7 @@ import numpy as np
 import open3d as o3d
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.dense.config import DENSE_PRESETS, DenseConfig
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.pipeline import FUSED_FILE
@@ -339,11 +340,7 @@ def _principal_horizontal(xyz: np.ndarray) -> np.ndarray:
 
 
 def _write_png(path: Path, rgb: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise RuntimeError(f"PNG encoding failed for {path}")
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    write_image_atomic(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
 def _write_ply(path: Path, xyz: np.ndarray, normals: np.ndarray, rgb: np.ndarray) -> None:

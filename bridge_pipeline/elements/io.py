@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.elements.recipe import ElementLabel, Recipe, load_recipe, parse_recipe
 from bridge_pipeline.elements.segment import ElementsConfig, PreviousLabels, segment
 
@@ -84,9 +85,7 @@ def _preview(xy: np.ndarray, rgb: np.ndarray, path: Path, size: int = 800) -> No
     px[:, 1] = h - 1 - px[:, 1]
     img[px[:, 1], px[:, 0]] = rgb[:, ::-1]
     img = cv2.erode(img, np.ones((2, 2), np.uint8))
-    _, buf = cv2.imencode(".png", img)
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    write_image_atomic(path, img)
 
 
 def _write_ply(path: Path, xyz, normals, rgb, labels, cls) -> None:

@@ -13,6 +13,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
+from bridge_pipeline.core.config import HashedConfig
 from bridge_pipeline.elements.auto import (
     CLASS_GROUND,
     CLASS_UNCLASSIFIED,
@@ -30,7 +31,7 @@ CLASS_BRIDGE_DECK = 17  # ASPRS LAS 1.4 "bridge deck" (used for every bridge ele
 
 
 @dataclasses.dataclass(frozen=True)
-class ElementsConfig:
+class ElementsConfig(HashedConfig):
     """Options of the element stage.
 
     Attributes

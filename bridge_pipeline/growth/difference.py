@@ -21,8 +21,8 @@ import numpy as np
 from bridge_pipeline.defects.classifier import crack_probability
 from bridge_pipeline.defects.config import DetectorConfig
 from bridge_pipeline.defects.detect import cached_model
-from bridge_pipeline.defects.measure import skeletonize
-from bridge_pipeline.defects.report import EQ6_KERNEL, ReportParams
+from bridge_pipeline.defects.measure import skeleton_length, skeletonize
+from bridge_pipeline.defects.report import ReportParams, report_blackhat
 from bridge_pipeline.growth.config import GrowthConfig
 
 __all__ = [
@@ -69,13 +69,7 @@ def skeleton_length_px(mask: np.ndarray) -> float:
     m = np.asarray(mask) != 0
     if not m.any():
         return 0.0
-    s = skeletonize(m).astype(bool)
-    if s.sum() <= 1:
-        return float(s.sum())
-    edge = int((s[:, 1:] & s[:, :-1]).sum() + (s[1:, :] & s[:-1, :]).sum())
-    d1 = s[1:, 1:] & s[:-1, :-1] & ~(s[1:, :-1] | s[:-1, 1:])
-    d2 = s[1:, :-1] & s[:-1, 1:] & ~(s[1:, 1:] | s[:-1, :-1])
-    return edge + float(np.sqrt(2.0)) * int(d1.sum() + d2.sum())
+    return skeleton_length(skeletonize(m))
 
 
 def probability_response(gray: np.ndarray, detector: DetectorConfig | None = None) -> np.ndarray:
@@ -95,25 +89,7 @@ def blackhat_response(gray: np.ndarray, params: ReportParams | None = None) -> n
     -------
     ndarray, shape (H, W), float32
     """
-    p = params or ReportParams()
-    if gray.ndim != 2 or gray.dtype != np.uint8:
-        raise ValueError(f"expected a 2-D uint8 image, got {gray.dtype} {gray.shape}")
-    corrected = cv2.convertScaleAbs(gray, alpha=p.contrast_gain, beta=p.brightness_offset)
-    denoised = cv2.fastNlMeansDenoising(
-        corrected,
-        None,
-        h=p.nlm_h,
-        templateWindowSize=p.nlm_template_px,
-        searchWindowSize=p.nlm_search_px,
-    )
-    smoothed = cv2.filter2D(denoised, -1, EQ6_KERNEL, borderType=cv2.BORDER_REFLECT)
-    blackhat = np.zeros_like(smoothed)
-    for w, h in p.blackhat_shapes_px:
-        se = cv2.getStructuringElement(cv2.MORPH_RECT, (int(w), int(h)))
-        np.maximum(blackhat, cv2.morphologyEx(smoothed, cv2.MORPH_BLACKHAT, se), out=blackhat)
-    if p.stretch_blackhat and blackhat.max() > 0:
-        blackhat = cv2.normalize(blackhat, None, 0, 255, cv2.NORM_MINMAX)
-    return blackhat.astype(np.float32) / 255.0
+    return report_blackhat(gray, params).astype(np.float32) / 255.0
 
 
 def _disk(radius: int) -> np.ndarray:

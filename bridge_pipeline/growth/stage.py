@@ -41,6 +41,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bridge_pipeline.core.atomic import atomic_dir, atomic_file
+from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.defects.imageio import read_image, to_bgr8, to_gray8
 from bridge_pipeline.growth.align import (
     Alignment,
@@ -291,22 +292,14 @@ def draw_overlay(current_image: np.ndarray, comparison: PairComparison) -> np.nd
 
 
 def _write_png(path: Path, mask: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
-    if not ok:
-        raise RuntimeError(f"PNG encoding failed for {path}")
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    write_image_atomic(path, np.where(mask, 255, 0).astype(np.uint8))
 
 
 def _write_jpeg(path: Path, image: np.ndarray, max_width_px: int = 3600) -> None:
     if image.shape[1] > max_width_px:
         s = max_width_px / image.shape[1]
         image = cv2.resize(image, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 88])
-    if not ok:
-        raise RuntimeError(f"JPEG encoding failed for {path}")
-    with atomic_file(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    write_image_atomic(path, image, [cv2.IMWRITE_JPEG_QUALITY, 88])
 
 
 def _write_table(path: Path, rows: list[dict[str, Any]], schema: pa.Schema) -> None:

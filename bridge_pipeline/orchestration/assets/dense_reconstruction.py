@@ -22,6 +22,7 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as 
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 
 STAGE = "dense_reconstruction"
@@ -36,17 +37,12 @@ class DenseReconstructionConfig(Config):
     )
 
     def build(self):
-        if self.preset not in DENSE_PRESETS:
-            raise Failure(f"unknown preset {self.preset!r}; choose one of {sorted(DENSE_PRESETS)}")
-        overrides = {
-            k: v
-            for k, v in {"method": self.method, "max_image_size_px": self.max_image_size_px}.items()
-            if v is not None
-        }
-        try:
-            return DENSE_PRESETS[self.preset].replace(**overrides)
-        except ValueError as exc:
-            raise Failure(str(exc), allow_retries=False) from exc
+        return preset_with_overrides(
+            DENSE_PRESETS,
+            self.preset,
+            method=self.method,
+            max_image_size_px=self.max_image_size_px,
+        )
 
 
 @asset(

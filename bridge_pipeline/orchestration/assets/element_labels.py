@@ -9,10 +9,6 @@ geometry. Labels carry over from the bridge's previous labelled inspection. Edit
 partitions (its hash is in the metadata of each materialization).
 """
 
-import dataclasses
-import hashlib
-import json
-
 from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
 from pydantic import Field
 
@@ -28,9 +24,6 @@ from bridge_pipeline.orchestration.resources import StoreResource
 
 STAGE = "element_labels"
 RECIPE_FILE = "elements.yaml"
-_CONFIG_HASH = hashlib.sha256(
-    json.dumps(dataclasses.asdict(ElementsConfig()), sort_keys=True).encode()
-).hexdigest()[:8]
 
 
 class ElementLabelsConfig(Config):
@@ -46,7 +39,7 @@ class ElementLabelsConfig(Config):
 @asset(
     partitions_def=inspection_partitions,
     deps=[georeferenced_cloud],
-    code_version=f"1-{_CONFIG_HASH}",
+    code_version=f"1-{ElementsConfig().hash[:8]}",
     group_name="elements",
     kinds={"las", "parquet"},
     description="Cloud labelled by element (LAS classification + element_id, PLY) and the "

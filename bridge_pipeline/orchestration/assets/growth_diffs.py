@@ -11,6 +11,7 @@ the bridge's later dates).
 from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
 from pydantic import Field
 
+from bridge_pipeline.core.store import InspectionKey
 from bridge_pipeline.growth import GROWTH_PRESETS, GrowthError, no_baseline_result, run_growth
 from bridge_pipeline.orchestration.assets.defect_masks import STAGE as DEFECTS_STAGE
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
@@ -19,6 +20,7 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as 
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 
 STAGE = "growth_diffs"
@@ -47,11 +49,7 @@ class GrowthDiffsConfig(Config):
 def growth_diffs(
     context: AssetExecutionContext, config: GrowthDiffsConfig, store: StoreResource
 ) -> MaterializeResult:
-    from bridge_pipeline.core.store import InspectionKey
-
-    if config.preset not in GROWTH_PRESETS:
-        raise Failure(f"unknown preset {config.preset!r}; choose one of {sorted(GROWTH_PRESETS)}")
-    cfg = GROWTH_PRESETS[config.preset]
+    cfg = preset_with_overrides(GROWTH_PRESETS, config.preset)
     key = inspection_key(context)
     st = store.get()
     if config.previous_date:

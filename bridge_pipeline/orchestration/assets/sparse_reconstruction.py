@@ -23,6 +23,7 @@ from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_S
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.reconstruction import SPARSE_PRESETS, ReconstructionError, assess, run_sparse
 
@@ -46,18 +47,13 @@ class SparseReconstructionConfig(Config):
     mapper: str | None = Field(default=None, description="incremental | global (override)")
 
     def build(self):
-        if self.preset not in SPARSE_PRESETS:
-            raise Failure(f"unknown preset {self.preset!r}; choose one of {sorted(SPARSE_PRESETS)}")
-        overrides = {
-            k: v
-            for k, v in {
-                "max_image_size_px": self.max_image_size_px,
-                "pairing": self.pairing,
-                "mapper": self.mapper,
-            }.items()
-            if v is not None
-        }
-        return SPARSE_PRESETS[self.preset].replace(**overrides)
+        return preset_with_overrides(
+            SPARSE_PRESETS,
+            self.preset,
+            max_image_size_px=self.max_image_size_px,
+            pairing=self.pairing,
+            mapper=self.mapper,
+        )
 
 
 @asset(
