@@ -7,8 +7,9 @@ storage:
     base_dir:
       env: DAGSTER_HOME
 
-# Runs wait in a queue; at most two at once on a small machine, and at most one of the
-# heavy reconstruction stages (tagged bridge_pipeline/heavy) per instance.
+# Runs wait in a queue; at most two at once on a small machine, and at most one run that
+# includes a heavy reconstruction stage (sparse or dense: such runs carry the run tag
+# bridge_pipeline/heavy, see orchestration/jobs.py) per instance.
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator
@@ -25,6 +26,16 @@ run_launcher:
 # Ops that declare a pool share a bounded number of slots across runs.
 concurrency:
   default_op_concurrency_limit: 2
+
+# Runs whose worker died: a run stuck STARTING is failed after start_timeout_seconds,
+# and one running past its `dagster/max_runtime` tag (inspection_job: 24 h) is failed.
+# Runs executed by the `bridge-pipeline` command carry their host and pid and are
+# marked failed by the next command once that process is gone (docs/operations.md).
+run_monitoring:
+  enabled: true
+  start_timeout_seconds: 600
+  max_resume_run_attempts: 0
+  poll_interval_seconds: 120
 
 telemetry:
   enabled: false

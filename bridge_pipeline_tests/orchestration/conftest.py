@@ -23,3 +23,16 @@ def instance(dagster_home) -> DagsterInstance:
         yield inst
     finally:
         inst.dispose()
+
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """A throwaway PostgreSQL server for the session (bridge_pipeline_tests/postgres.py).
+
+    Skips, naming the Debian package to install, when no server binaries are found; fails
+    instead when ``CI`` is set.
+    """
+    from bridge_pipeline_tests.postgres import postgres_or_skip
+
+    with postgres_or_skip() as server:
+        yield server
