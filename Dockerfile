@@ -1,8 +1,13 @@
 # bridge_pipeline: the Dagster webserver and daemon with this code and its system libraries.
 #   docker build -t bridge-pipeline .
-#   docker run -p 3000:3000 -v $PWD/data:/data bridge-pipeline            # webserver
+#   docker run -e BRIDGE_PIPELINE_UI_HOST=0.0.0.0 -p 127.0.0.1:3000:3000 \
+#              -v $PWD/data:/data bridge-pipeline                           # webserver
 #   docker run -v $PWD/data:/data bridge-pipeline dagster-daemon run      # daemon
-# Production storage (PostgreSQL) and Kubernetes: docs/deployment.md.
+# Production storage (PostgreSQL): docs/deployment.md.
+# Kubernetes (Dagster Helm chart, deploy/helm/values.yaml; docs/kubernetes.md): the same
+# image is the user-code server, whose command the chart sets (replacing CMD):
+#   dagster api grpc -h 0.0.0.0 -p 3030 -m bridge_pipeline.definitions
+# and every run and step pod (`dagster api execute_run` / `execute_step`) it launches.
 FROM python:3.11-slim-bookworm
 
 # libusb-1.0-0: needed by `import open3d`; libgl1/libglib2.0-0/libgomp1: open3d and
@@ -20,12 +25,22 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /opt/bridge_pipeline
 COPY pyproject.toml README.md ./
 COPY bridge_pipeline ./bridge_pipeline
+# The build fails here, not on the cluster, if a native library or the k8s executor is
+# missing: the code location loads as the user-code server will load it.
 RUN pip install --no-cache-dir . \
- && python -c "import open3d, pycolmap, cv2, ifcopenshell, bridge_pipeline.definitions"
+ && python -c "import open3d, pycolmap, cv2, ifcopenshell, bridge_pipeline.definitions" \
+ && BRIDGE_PIPELINE_EXECUTOR=k8s python -c "import dagster_postgres; \
+from bridge_pipeline.definitions import defs; \
+assert defs.resolve_job_def('inspection_job').executor_def.name == 'k8s'"
 
 COPY dagster.yaml workspace.yaml ./
 RUN mkdir -p "$DAGSTER_HOME" /data/landing /data/store \
  && cp dagster.yaml "$DAGSTER_HOME/dagster.yaml"
 
-EXPOSE 3000
-CMD ["dagster-webserver", "-h", "0.0.0.0", "-p", "3000", "-w", "workspace.yaml"]
+# 3000: webserver (docker run); 3030: user-code gRPC server (Kubernetes)
+EXPOSE 3000 3030
+# The webserver binds to $BRIDGE_PIPELINE_UI_HOST, 127.0.0.1 unless set: to reach it from
+# the host, set it to 0.0.0.0 and publish on loopback only (docs/operations.md):
+#   docker run -e BRIDGE_PIPELINE_UI_HOST=0.0.0.0 -p 127.0.0.1:3000:3000 ...
+ENV BRIDGE_PIPELINE_UI_HOST=127.0.0.1
+CMD ["sh", "-c", "exec dagster-webserver -h \"$BRIDGE_PIPELINE_UI_HOST\" -p 3000 -w workspace.yaml"]

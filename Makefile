@@ -42,8 +42,9 @@ test: install lint $(BIN)/.test-deps
 test-fast: install
 	$(BIN)/python -m pytest -m "not slow"
 
+UI_HOST ?= 127.0.0.1
 ui: install $(DAGSTER_HOME)/dagster.yaml
-	$(BIN)/dagster dev -h 127.0.0.1 -p 3000 -w workspace.yaml
+	$(BIN)/dagster dev -h $(UI_HOST) -p 3000 -w workspace.yaml
 
 bench: install
 	for b in bench/bench_*.py; do $(BIN)/python $$b || exit 1; done

@@ -24,6 +24,7 @@ from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_S
 from bridge_pipeline.orchestration.assets.mapped_defects import STAGE as MAPPED_STAGE
 from bridge_pipeline.orchestration.assets.mapped_defects import mapped_defects
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
@@ -47,6 +48,7 @@ def _image_files(images_dir) -> dict[str, str]:
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("damage_cubes"),
     deps=[mapped_defects],
     code_version=f"1-{CUBES_PRESETS['default'].hash[:8]}",
     group_name="damage",

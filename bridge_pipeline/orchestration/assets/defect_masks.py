@@ -16,6 +16,7 @@ from bridge_pipeline.defects.config import DETECTORS, DetectorConfig, preset
 from bridge_pipeline.defects.stage import process_images
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
@@ -43,6 +44,7 @@ def output_names(files: list[str]) -> list[str]:
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("defect_masks"),
     deps=[flight_images],
     code_version=f"1-{preset('default').config_hash()}",
     group_name="defects",

@@ -20,6 +20,7 @@ from bridge_pipeline.dense import DENSE_PRESETS, DenseError, clean_cloud, run_de
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
@@ -47,6 +48,8 @@ class DenseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("dense_reconstruction"),
+    pool="gpu",
     deps=[sparse_reconstruction],
     code_version=f"1-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
@@ -88,6 +91,7 @@ def dense_reconstruction(
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("georeferenced_cloud"),
     deps=[dense_reconstruction, sparse_reconstruction],
     code_version=f"1-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",

@@ -18,6 +18,7 @@ from bridge_pipeline.orchestration.assets.dense_reconstruction import (
     georeferenced_cloud,
 )
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
@@ -38,6 +39,7 @@ class ElementLabelsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("element_labels"),
     deps=[georeferenced_cloud],
     code_version=f"1-{ElementsConfig().hash[:8]}",
     group_name="elements",

@@ -29,6 +29,7 @@ from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
 from bridge_pipeline.orchestration.assets.dense_reconstruction import CLOUD_STAGE
 from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.reconstruction import read_georeference
@@ -59,6 +60,7 @@ def _elements_note(st, key) -> str:
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("ifc_export"),
     deps=[damage_cubes],
     code_version="1",
     group_name="exports",
@@ -95,6 +97,7 @@ def ifc_export(context: AssetExecutionContext, store: StoreResource) -> Material
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("revit_csv"),
     deps=[damage_cubes],
     code_version="1",
     group_name="exports",
@@ -128,6 +131,7 @@ def revit_csv(context: AssetExecutionContext, store: StoreResource) -> Materiali
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("gis_layers"),
     deps=[damage_cubes],
     code_version="1",
     group_name="exports",

@@ -18,6 +18,7 @@ from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
@@ -38,6 +39,7 @@ class GrowthDiffsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("growth_diffs"),
     deps=[sparse_reconstruction, defect_masks],
     code_version=f"1-{GROWTH_PRESETS['default'].hash[:8]}",
     group_name="defects",

@@ -17,6 +17,7 @@ from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENT
 from bridge_pipeline.orchestration.assets.exports import gis_layers, ifc_export, revit_csv
 from bridge_pipeline.orchestration.assets.mapped_defects import STAGE as MAPPED_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.reconstruction import read_georeference
@@ -27,6 +28,7 @@ STAGE = "inspection_report"
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("inspection_report"),
     deps=[ifc_export, revit_csv, gis_layers],
     code_version="1",
     group_name="exports",

@@ -30,6 +30,7 @@ from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENT
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
@@ -45,6 +46,7 @@ class MappedDefectsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("mapped_defects"),
     deps=[georeferenced_cloud, defect_masks, element_labels],
     code_version=f"1-{MAPPING_PRESETS['default'].hash[:8]}",
     group_name="damage",

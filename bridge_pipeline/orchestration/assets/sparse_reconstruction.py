@@ -21,6 +21,7 @@ from pydantic import Field
 from bridge_pipeline.core.landing import FLIGHT_FILE, read_flight_json
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
@@ -58,6 +59,7 @@ class SparseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
+    op_tags=stage_op_tags("sparse_reconstruction"),
     deps=[flight_images],
     code_version=f"1-{SPARSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
