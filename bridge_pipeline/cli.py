@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 # that ``bridge-pipeline --help`` stays fast and one broken stage cannot hide the rest.
 _COMMANDS: tuple[tuple[str, str], ...] = (
     ("bridge_pipeline.orchestration.commands", "register"),
+    ("bridge_pipeline.orchestration.backfill", "register"),
     ("bridge_pipeline.synthetic.cli", "register"),
     ("bridge_pipeline.defects.cli", "register"),
 )

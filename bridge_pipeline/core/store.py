@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import os
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -25,10 +27,28 @@ __all__ = [
     "ArtifactStore",
     "InspectionKey",
     "LocalArtifactStore",
+    "StoreError",
     "default_store_root",
 ]
 
 COMPLETE_MARK = "_COMPLETE"
+# A stage does not start writing with less free space than this in the store
+# ($BRIDGE_PIPELINE_STORE_MIN_FREE_MB overrides it).
+DEFAULT_MIN_FREE_MB = 100
+
+_WRITE_ERRORS = {
+    errno.ENOSPC: "the disk is full",
+    errno.EDQUOT: "the disk quota is used up",
+    errno.EROFS: "the file system is read-only",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.ENOTDIR: "a file is in the way of a folder",
+    errno.EEXIST: "a file is in the way of a folder",
+}
+
+
+class StoreError(RuntimeError):
+    """The store cannot take a stage's output (disk full, read-only, no permission)."""
 
 
 def default_store_root() -> Path:
@@ -112,17 +132,45 @@ class LocalArtifactStore:
 
         The folder gets a ``_COMPLETE`` marker just before the swap; a killed run leaves
         only a ``.partial-*`` folder that readers ignore and the next write cleans up.
+
+        Raises
+        ------
+        StoreError
+            The store cannot be written (full, read-only, no permission, a file in the
+            way), before the stage starts or while it writes; nothing of the stage is
+            kept and the previous complete output, if any, stays.
         """
         final = self.stage_dir(key, stage)
-        self._clean_partials(final)
-        with atomic_dir(final) as tmp:
-            yield tmp
-            (tmp / COMPLETE_MARK).write_text("", encoding="utf-8")
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            self._check_free_space(final.parent, key, stage)
+            self._clean_partials(final)
+            with atomic_dir(final) as tmp:
+                yield tmp
+                (tmp / COMPLETE_MARK).write_text("", encoding="utf-8")
+        except OSError as exc:
+            if exc.errno not in _WRITE_ERRORS:
+                raise
+            where = exc.filename or final
+            raise StoreError(
+                f"cannot write stage {stage!r} of {key} to the store {self.root}: "
+                f"{_WRITE_ERRORS[exc.errno]} ({exc.strerror}: {where}). Nothing of this "
+                "stage was kept. Free space or fix the store's permissions "
+                "($BRIDGE_PIPELINE_STORE), then run the stage again."
+            ) from exc
+
+    def _check_free_space(self, folder: Path, key: InspectionKey, stage: str) -> None:
+        need_mb = float(os.environ.get("BRIDGE_PIPELINE_STORE_MIN_FREE_MB", DEFAULT_MIN_FREE_MB))
+        free_mb = shutil.disk_usage(folder).free / 2**20
+        if free_mb < need_mb:
+            raise StoreError(
+                f"cannot write stage {stage!r} of {key} to the store {self.root}: only "
+                f"{free_mb:.0f} MB free, below the {need_mb:.0f} MB a stage may start with "
+                "($BRIDGE_PIPELINE_STORE_MIN_FREE_MB). Free space, then run it again."
+            )
 
     @staticmethod
     def _clean_partials(final: Path) -> None:
-        import shutil
-
         if not final.parent.is_dir():
             return
         for p in final.parent.glob(f"{TMP_MARK}*-{final.name}"):

@@ -38,12 +38,15 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     from bridge_pipeline.definitions import build_definitions
     from bridge_pipeline.orchestration.partitions import partition_key, register_inspection
     from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
+    from bridge_pipeline.orchestration.runs import process_tags, reap_dead_runs
 
     upload_dir = Path(upload_dir).absolute()
     upload = inspect_upload(upload_dir)
     if upload.state != "ready":
         raise ValueError(f"upload {upload_dir} is {upload.state}: {upload.reason}")
     instance = instance or _instance()
+    for run in reap_dead_runs(instance):
+        print(f"run {run.run_id} of an earlier process was killed; marked failed")
     key = register_inspection(instance, upload.bridge, upload.date)
     store_root = Path(store_root or default_store_root()).absolute()
     defs = build_definitions(
@@ -60,7 +63,11 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
         partition_key=partition_key(key),
         instance=instance,
         run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}},
-        tags={"bridge_pipeline/upload_hash": upload.content_hash, "bridge_pipeline/source": "cli"},
+        tags={
+            "bridge_pipeline/upload_hash": upload.content_hash,
+            "bridge_pipeline/source": "cli",
+            **process_tags(),
+        },
         raise_on_error=False,
     )
     steps = [e for e in result.all_events if e.event_type_value in ("STEP_SUCCESS", "STEP_FAILURE")]

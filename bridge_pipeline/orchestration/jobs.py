@@ -2,17 +2,53 @@
 
 from __future__ import annotations
 
-from dagster import AssetSelection, define_asset_job
+from dagster import AssetKey, AssetSelection, define_asset_job
 
 # Materialized on demand (launchpad, backfills), not by the per-upload job: the automatic
 # element path needs the deck top and soffit in the cloud, and the CPU dense stage does
 # not yet cover them on the sample flight (see docs/dense.md and docs/elements.md).
 ON_DEMAND = ("element_labels",)
 
+# Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset
+# tags do not reach runs, and the run queue's tag_concurrency_limits (dagster.yaml) read
+# run tags: every run that includes such an asset carries it (run_tags_for).
+HEAVY_TAG = "bridge_pipeline/heavy"
+
 inspection_job = define_asset_job(
     "inspection_job",
     selection=AssetSelection.all() - AssetSelection.assets(*ON_DEMAND),
     # partitioned by bridge x inspection date, inferred from the assets
+    # run monitoring fails a run still going after a day (its worker died unnoticed)
+    tags={"dagster/max_runtime": str(24 * 3600), HEAVY_TAG: "cpu"},
     description="Every stage for one inspection (bridge x date), from the upload to the "
     f"exports, except {', '.join(ON_DEMAND)} (on demand).",
 )
+
+
+def inspection_targets(asset_graph) -> set[AssetKey]:
+    """The assets every inspection is expected to have: the job's selection."""
+    on_demand = {AssetKey(name) for name in ON_DEMAND}
+    return {k for k in asset_graph.materializable_asset_keys if k not in on_demand}
+
+
+# What each asset reads of the previous inspection of the same bridge (outside Dagster's
+# dependency graph; the stale scan checks it): see the assets' modules.
+PREVIOUS_INSPECTION_DEPS: dict[str, tuple[str, ...]] = {
+    "growth_diffs": ("flight_images", "sparse_reconstruction", "defect_masks"),
+    "damage_cubes": ("damage_cubes",),
+    "inspection_report": ("damage_cubes",),
+    "element_labels": ("element_labels",),
+}
+
+
+def previous_inspection_deps() -> dict[AssetKey, tuple[AssetKey, ...]]:
+    return {
+        AssetKey(k): tuple(AssetKey(d) for d in deps)
+        for k, deps in PREVIOUS_INSPECTION_DEPS.items()
+    }
+
+
+def run_tags_for(asset_graph, keys) -> dict[str, str]:
+    """Run tags for a run of ``keys``: the heavy tag when any of them is heavy."""
+    values = sorted({v for k in keys if (v := asset_graph.get(k).tags.get(HEAVY_TAG))})
+    return {HEAVY_TAG: ",".join(values)} if values else {}

@@ -1,12 +1,17 @@
-"""Sensor ``flight_upload_sensor``: drone uploads become partitions and runs by themselves.
+"""Sensors: drone uploads become partitions and runs by themselves; stale stages re-run.
 
-The scan itself is :func:`bridge_pipeline.core.scan.poll_landing`; its state is the
-cursor, so a tick costs the same with ten or ten thousand bridges registered.
+``flight_upload_sensor``: the scan itself is :func:`bridge_pipeline.core.scan.poll_landing`;
+its state is the cursor, so a tick costs the same with ten or ten thousand bridges
+registered.
+
+``stale_rerun_sensor``: :func:`bridge_pipeline.orchestration.staleness.scan_stale` over the
+inspections that have data; one run per stale inspection with just its stale assets.
 """
 
 import json
 
 from dagster import (
+    AssetSelection,
     DefaultSensorStatus,
     RunRequest,
     SensorEvaluationContext,
@@ -16,7 +21,12 @@ from dagster import (
 
 from bridge_pipeline.core.scan import ScanState, poll_landing
 from bridge_pipeline.core.store import InspectionKey
-from bridge_pipeline.orchestration.jobs import inspection_job
+from bridge_pipeline.orchestration.jobs import (
+    inspection_job,
+    inspection_targets,
+    previous_inspection_deps,
+    run_tags_for,
+)
 from bridge_pipeline.orchestration.partitions import (
     BRIDGE_DIM,
     DATE_DIM,
@@ -26,6 +36,7 @@ from bridge_pipeline.orchestration.partitions import (
     partition_key,
 )
 from bridge_pipeline.orchestration.resources import LandingZone
+from bridge_pipeline.orchestration.staleness import scan_stale
 
 MAX_RUNS_PER_TICK = 20
 
@@ -87,3 +98,46 @@ def flight_upload_sensor(context: SensorEvaluationContext, landing: LandingZone)
         cursor=json.dumps(state.to_json()),
         skip_reason=skip,
     )
+
+
+MAX_STALE_RUNS_PER_TICK = 50
+
+
+@sensor(
+    target=AssetSelection.all(),
+    minimum_interval_seconds=300,
+    default_status=DefaultSensorStatus.RUNNING,
+    description="Finds, among the inspections that have data, the stages whose code version "
+    "or upstream data changed since they ran, and re-runs just those (one run per "
+    "inspection). Phantom bridge x date cells are never evaluated.",
+)
+def stale_rerun_sensor(context: SensorEvaluationContext) -> SensorResult:
+    graph = context.repository_def.asset_graph
+    scan = scan_stale(
+        context.instance,
+        graph,
+        targets=inspection_targets(graph),
+        previous_deps=previous_inspection_deps(),
+    )
+    requests = [
+        RunRequest(
+            partition_key=partition_key(s.key),
+            asset_selection=s.asset_keys,
+            run_key=s.run_key,
+            tags={
+                "bridge_pipeline/bridge": s.key.bridge,
+                "bridge_pipeline/date": s.key.date,
+                "bridge_pipeline/source": "stale_rerun_sensor",
+                **run_tags_for(graph, s.asset_keys),
+            },
+        )
+        for s in scan.stale[:MAX_STALE_RUNS_PER_TICK]
+    ]
+    context.log.info(
+        f"stale scan: {scan.inspections_scanned} inspections in {scan.seconds:.2f} s, "
+        f"{len(scan.stale)} stale, {len(scan.in_flight)} busy"
+    )
+    skip = None
+    if not requests:
+        skip = f"{scan.inspections_scanned} inspection(s) scanned, none stale"
+    return SensorResult(run_requests=requests, skip_reason=skip)

@@ -37,10 +37,12 @@ def test_materialize_flight_images_for_a_partition(instance, tmp_path):
     assert mat.metadata["images"].value == 3
     assert mat.metadata["gps_coverage_pct"].value == 100.0
     assert "data:image/png;base64," in mat.metadata["contact_sheet"].value
-    # The data version is the upload's content hash: unchanged upload, unchanged version.
+    # The data version is the upload's content hash and the ingest code version:
+    # unchanged upload, unchanged version.
     tags = mat.tags or {}
-    version = tags.get("dagster/data_version")
-    assert version and len(version) == 64
+    content_hash, _, code = tags.get("dagster/data_version", "").partition("@")
+    assert len(content_hash) == 64 and code == "1"
+    assert mat.metadata["content_hash"].value == content_hash
 
 
 def test_failed_ingest_leaves_nothing_that_looks_finished(instance, tmp_path, monkeypatch):

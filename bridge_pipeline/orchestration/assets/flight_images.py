@@ -11,16 +11,20 @@ from dagster import (
 
 from bridge_pipeline.core.landing import inspect_upload
 from bridge_pipeline.images import IngestError, ingest_upload
+from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
+from bridge_pipeline.orchestration.staleness import ingest_data_version
 
 STAGE = "flight_images"
+CODE_VERSION = "1"
 
 
 @asset(
     partitions_def=inspection_partitions,
-    code_version="1",
+    op_tags=stage_op_tags("flight_images"),
+    code_version=CODE_VERSION,
     group_name="ingest",
     kinds={"python", "parquet"},
     description="The flight's images in the store, with a catalogue (EXIF, GPS, camera) "
@@ -48,7 +52,7 @@ def flight_images(
     folder = store.get().stage_dir(key, STAGE)
     cat = result.catalogue
     return MaterializeResult(
-        data_version=DataVersion(upload.content_hash),
+        data_version=DataVersion(ingest_data_version(upload.content_hash, CODE_VERSION)),
         metadata={
             "images": result.n_images,
             "excluded": len(result.excluded),
