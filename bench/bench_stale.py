@@ -155,28 +155,11 @@ def main() -> int:
         return scan
 
     timed_scan("scan, current code", graph)
-    from dagster import asset
-
-    from bridge_pipeline.orchestration.partitions import inspection_partitions
+    from bridge_pipeline_tests.factories import stand_in_assets
 
     def stand_in(dense_version: str) -> Definitions:
-        assets = []
-        for k in graph.toposorted_asset_keys:
-            node = graph.get(k)
-
-            @asset(
-                key=k,
-                deps=sorted(node.parent_keys, key=str),
-                code_version=(
-                    dense_version if k == AssetKey("dense_reconstruction") else node.code_version
-                ),
-                partitions_def=inspection_partitions,
-            )
-            def _stage() -> None:
-                return None
-
-            assets.append(_stage)
-        return Definitions(assets=assets)
+        code = {"dense_reconstruction": dense_version}
+        return Definitions(assets=stand_in_assets(graph, code_versions=code))
 
     new_dense = stand_in("2-new-stereo").resolve_asset_graph()
     timed_scan("scan, new dense code version", new_dense)

@@ -85,3 +85,36 @@ def make_upload(
     if ready:
         write_ready(up, manifest=manifest)
     return up
+
+
+def stand_in_assets(graph, *, code_versions=None, keep=()):
+    """Assets with the shape of ``graph`` (keys, dependencies, code versions, tags; bridge x
+    date partitions) whose bodies do nothing, for orchestration tests and benches that
+    need real Dagster runs and provenance without the stages' cost. ``keep``: real
+    assets used as they are in place of their stand-ins; ``code_versions``: overrides by
+    asset name."""
+    from dagster import asset
+
+    from bridge_pipeline.orchestration.partitions import inspection_partitions
+
+    code_versions = code_versions or {}
+    kept = {a.key: a for a in keep}
+    out = list(keep)
+    for key in graph.toposorted_asset_keys:
+        if key in kept:
+            continue
+        node = graph.get(key)
+        name = key.to_user_string()
+
+        @asset(
+            key=key,
+            deps=sorted(node.parent_keys, key=str),
+            code_version=code_versions.get(name, node.code_version),
+            partitions_def=inspection_partitions,
+            tags={k: v for k, v in node.tags.items() if not k.startswith("dagster/")},
+        )
+        def _stage() -> None:
+            return None
+
+        out.append(_stage)
+    return out

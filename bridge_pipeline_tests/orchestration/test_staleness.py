@@ -19,7 +19,6 @@ from dagster import (
     AssetKey,
     DagsterRunStatus,
     Definitions,
-    asset,
     build_sensor_context,
     materialize,
 )
@@ -32,7 +31,6 @@ from bridge_pipeline.orchestration.assets import flight_images
 from bridge_pipeline.orchestration.backfill import Scope, plan_backfill, run_backfill
 from bridge_pipeline.orchestration.jobs import inspection_targets, previous_inspection_deps
 from bridge_pipeline.orchestration.partitions import (
-    inspection_partitions,
     partition_key,
     register_inspection,
 )
@@ -40,7 +38,7 @@ from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.runs import RUN_PID_TAG, process_tags, reap_dead_runs
 from bridge_pipeline.orchestration.sensors import flight_upload_sensor, stale_rerun_sensor
 from bridge_pipeline.orchestration.staleness import logical_data_version, scan_stale
-from bridge_pipeline_tests.factories import make_upload, write_jpeg
+from bridge_pipeline_tests.factories import make_upload, stand_in_assets, write_jpeg
 
 REAL = build_definitions()
 REAL_GRAPH = REAL.resolve_asset_graph()
@@ -51,24 +49,7 @@ A, B = ("BR-1", "2026-04-01"), ("BR-2", "2026-04-01")
 
 def stand_in(**code_versions: str) -> Definitions:
     """The real graph's shape; ``code_versions`` overrides some assets' code versions."""
-    assets = [flight_images]
-    for key in REAL_GRAPH.toposorted_asset_keys:
-        if key == flight_images.key:
-            continue
-        node = REAL_GRAPH.get(key)
-        name = key.to_user_string()
-
-        @asset(
-            name=name,
-            deps=sorted(node.parent_keys, key=str),
-            code_version=code_versions.get(name, node.code_version),
-            partitions_def=inspection_partitions,
-            tags={k: v for k, v in node.tags.items() if not k.startswith("dagster/")},
-        )
-        def _stage() -> None:
-            return None
-
-        assets.append(_stage)
+    assets = stand_in_assets(REAL_GRAPH, code_versions=code_versions, keep=[flight_images])
     # placeholders: scans only read the graph; runs bind the test's own folders
     nowhere = "/nonexistent/bridge_pipeline"
     return Definitions(
@@ -371,8 +352,14 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
     scan = world["scan"]()
     got = {a.asset: a.reason for s in scan.stale for a in s.assets}
     assert {s.partition for s in scan.stale} == {"BR-1|2026-06-01"}
-    assert set(got) == {"growth_diffs", "damage_cubes", "gis_layers", "ifc_export",
-                        "revit_csv", "inspection_report"}
+    assert set(got) == {
+        "growth_diffs",
+        "damage_cubes",
+        "gis_layers",
+        "ifc_export",
+        "revit_csv",
+        "inspection_report",
+    }
     assert got["growth_diffs"].startswith("previous inspection BR-1/2026-04-01 has a newer")
     assert got["damage_cubes"] == "previous inspection BR-1/2026-04-01 has a newer damage_cubes"
     world["run"](stand_in(), ("BR-1", "2026-06-01"), sorted(got))
