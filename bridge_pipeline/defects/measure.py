@@ -143,6 +143,56 @@ def _zhang_suen_tables() -> tuple[np.ndarray, np.ndarray]:
 _ZS1, _ZS2 = _zhang_suen_tables()
 
 
+def _foreground_xy(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x and y of the nonzero pixels of a 2-D uint8 array, in raster order (int64)."""
+    pts = cv2.findNonZero(m)
+    if pts is None:
+        empty = np.zeros(0, np.int64)
+        return empty, empty
+    pts = pts.reshape(-1, 2).astype(np.int64)
+    return pts[:, 0], pts[:, 1]
+
+
+def _thin(m: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Zhang-Suen thinning of the foreground pixels (``xs``, ``ys``) of a 0/1 mask.
+
+    The same parallel sub-iterations as a whole-image thinning (every pixel's
+    neighbourhood code is taken before any pixel of the sub-iteration is removed), but
+    evaluated only at the pixels still set, which are a few per cent of a photo.
+
+    Returns
+    -------
+    img : ndarray, shape (H + 2, W + 2), uint8
+        The skeleton (1) on a one-pixel background frame.
+    idx : ndarray of int64
+        Raveled indices into ``img`` of the skeleton pixels, in raster order.
+    row : int
+        Row length of ``img`` (W + 2).
+    """
+    h, w = m.shape
+    img = np.zeros((h + 2, w + 2), np.uint8)
+    row = w + 2
+    idx = (ys + 1) * row + (xs + 1)
+    flat = img.reshape(-1)
+    flat[idx] = 1
+    # Raveled offsets of the neighbours with weights 1, 2, 4, ..., 128 in _WEIGHTS.
+    offsets = (-row, -row + 1, 1, row + 1, row, row - 1, -1, -row - 1)
+    while idx.size:
+        changed = False
+        for table in (_ZS1, _ZS2):
+            code = flat[idx + offsets[0]]
+            for bit in range(1, 8):
+                code |= flat[idx + offsets[bit]] << np.uint8(bit)
+            remove = table[code]
+            if remove.any():
+                flat[idx[remove]] = 0
+                idx = idx[~remove]
+                changed = True
+        if not changed:
+            break
+    return img, idx, row
+
+
 def skeletonize(mask: np.ndarray) -> np.ndarray:
     """One-pixel-wide skeleton of a binary mask (Zhang-Suen thinning).
 
@@ -155,21 +205,11 @@ def skeletonize(mask: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (H, W), bool
     """
-    img = cv2.copyMakeBorder(
-        (np.asarray(mask) != 0).astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
-    )
-    if not img.any():
-        return np.zeros(np.asarray(mask).shape, bool)
-    while True:
-        changed = False
-        for table in (_ZS1, _ZS2):
-            code = cv2.filter2D(img, cv2.CV_32F, _WEIGHTS, borderType=cv2.BORDER_CONSTANT)
-            remove = table[code.astype(np.uint8)] & (img == 1)
-            if remove.any():
-                img[remove] = 0
-                changed = True
-        if not changed:
-            break
+    m = (np.asarray(mask) != 0).view(np.uint8)
+    xs, ys = _foreground_xy(m)
+    if not xs.size:
+        return np.zeros(m.shape, bool)
+    img, _, _ = _thin(m, xs, ys)
     return img[1:-1, 1:-1].astype(bool)
 
 

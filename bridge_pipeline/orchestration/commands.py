@@ -8,9 +8,11 @@ process, so the run shows in the UI like any other.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from bridge_pipeline.core.landing import inspect_upload
@@ -21,16 +23,43 @@ log = logging.getLogger(__name__)
 __all__ = ["process_upload", "register"]
 
 
-def _instance():
-    from dagster import DagsterInstance
+@contextlib.contextmanager
+def home_lock() -> Iterator[None]:
+    """Hold an exclusive lock on ``$DAGSTER_HOME`` (other ``bridge-pipeline`` commands on
+    the same home wait): around creating the instance's storage and registering keys,
+    which SQLite does not make safe to race."""
+    import fcntl
 
-    if not os.environ.get("DAGSTER_HOME"):
+    home = os.environ.get("DAGSTER_HOME")
+    if not home:
         raise RuntimeError(
             "DAGSTER_HOME is not set: point it at a folder holding dagster.yaml "
             "(the Makefile uses .dagster_home/ in the project), e.g. "
             "`export DAGSTER_HOME=$PWD/.dagster_home`"
         )
-    return DagsterInstance.get()
+    if not Path(home).is_dir():
+        raise RuntimeError(f"DAGSTER_HOME={home} is not a folder (it should hold dagster.yaml)")
+    with open(Path(home) / ".bridge_pipeline.lock", "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _instance():
+    """The instance in ``$DAGSTER_HOME``, its storage created once even when several
+    commands start at the same moment on a fresh home (a second process creating the
+    SQLite schema at the same time fails with "table ... already exists")."""
+    from dagster import DagsterInstance
+
+    with home_lock():
+        instance = DagsterInstance.get()
+        # touch each storage so that its tables exist before the lock is released
+        instance.get_runs(limit=1)
+        instance.get_dynamic_partitions("bridge")
+        instance.all_instigator_state()
+    return instance
 
 
 def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance=None) -> dict:
@@ -47,7 +76,11 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     instance = instance or _instance()
     for run in reap_dead_runs(instance):
         print(f"run {run.run_id} of an earlier process was killed; marked failed")
-    key = register_inspection(instance, upload.bridge, upload.date)
+    if os.environ.get("DAGSTER_HOME"):
+        with home_lock():
+            key = register_inspection(instance, upload.bridge, upload.date)
+    else:
+        key = register_inspection(instance, upload.bridge, upload.date)
     store_root = Path(store_root or default_store_root()).absolute()
     defs = build_definitions(
         {

@@ -112,6 +112,7 @@ def test_two_inspections_in_parallel_do_not_interfere(env, tmp_path):
         (("BR-6", "2026-04-02", 3), ("BR-7", "2026-04-03", 5)), outs, strict=True
     ):
         folder = store / bridge / date
+        assert (folder / "flight_images" / "_COMPLETE").is_file(), out
         cat = pd.read_parquet(folder / "flight_images" / "catalogue.parquet")
         assert len(cat) == n, out
         masks = sorted(p.stem for p in (folder / "defect_masks" / "masks").glob("*.png"))
