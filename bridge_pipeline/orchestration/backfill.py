@@ -60,6 +60,7 @@ class BackfillPlan:
     steps: list[Step]
     up_to_date: int
     in_flight: list[InspectionKey]
+    busy_runs: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
 
 
 def landing_inspections(landing: Path, scope: Scope) -> list[InspectionKey]:
@@ -110,6 +111,7 @@ def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
         steps=steps,
         up_to_date=in_scope - sum(1 for s in steps if not s.whole) - len(busy),
         in_flight=busy,
+        busy_runs=scan.busy_runs,
     )
 
 
@@ -201,10 +203,19 @@ def _setup(args: argparse.Namespace):
 def _print_plan(plan: BackfillPlan, out=sys.stdout) -> None:
     for s in plan.steps:
         what = "every stage" if s.whole else ", ".join(s.assets)
-        why = "; ".join(dict.fromkeys(s.reasons))
+        # the causes; "upstream X re-runs" follows from them
+        causes = [r for r in dict.fromkeys(s.reasons) if not r.endswith(" re-runs")]
+        why = "; ".join(
+            f"{a}: {r}" for a, r in zip(s.assets, s.reasons, strict=False) if r in causes
+        ) or "; ".join(causes)
         print(f"  {s.key!s:<32} {what}  ({why})", file=out)
     for k in plan.in_flight:
-        print(f"  {k!s:<32} skipped: a run is queued or in progress", file=out)
+        run_id, status = plan.busy_runs.get(f"{k.bridge}|{k.date}", ("?", "?"))
+        print(
+            f"  {k!s:<32} skipped: run {run_id} is {status}. If its process was killed, "
+            "terminate it in the UI (Runs, Terminate, force) and run this again",
+            file=out,
+        )
 
 
 def _cmd_stale(args: argparse.Namespace) -> int:

@@ -118,15 +118,21 @@ class StaleScan:
     stale: list[StaleInspection]
     in_flight: list[InspectionKey]
     seconds: float
+    # partition -> the run that keeps it busy (its id and status)
+    busy_runs: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
 
     def pairs(self) -> set[tuple[str, str]]:
         """Every (asset, partition) the scan would re-run."""
         return {(a.asset, s.partition) for s in self.stale for a in s.assets}
 
 
-def _in_flight_partitions(instance: DagsterInstance) -> set[str]:
+def _in_flight_partitions(instance: DagsterInstance) -> dict[str, tuple[str, str]]:
     runs = in_flight_runs(instance)
-    return {r.tags["dagster/partition"] for r in runs if "dagster/partition" in r.tags}
+    return {
+        r.tags["dagster/partition"]: (r.run_id, r.status.value)
+        for r in runs
+        if "dagster/partition" in r.tags
+    }
 
 
 def scan_stale(
@@ -221,6 +227,7 @@ def scan_stale(
         stale=stale,
         in_flight=in_flight,
         seconds=time.perf_counter() - t0,
+        busy_runs={p: busy[p] for p in (f"{k.bridge}|{k.date}" for k in in_flight)},
     )
 
 
@@ -287,8 +294,9 @@ def _stale_in_partition(
         upstream = [q for q in parents if q in rerun]
         if not parents:
             if dv is not None:
-                recorded = dv.rpartition("@")[2] if "@" in dv else "?"
-                if recorded != code:
+                if "@" not in dv:
+                    rerun[k] = "ingested before its code version was recorded"
+                elif (recorded := dv.rpartition("@")[2]) != code:
                     rerun[k] = f"code version {recorded} -> {code}"
             continue
         if dv is None:
