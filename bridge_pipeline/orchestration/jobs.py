@@ -35,6 +35,7 @@ def inspection_targets(asset_graph) -> set[AssetKey]:
 # dependency graph; the stale scan checks it): see the assets' modules.
 PREVIOUS_INSPECTION_DEPS: dict[str, tuple[str, ...]] = {
     "growth_diffs": ("flight_images", "sparse_reconstruction", "defect_masks"),
+    "sparse_reconstruction": ("sparse_reconstruction",),
     "damage_cubes": ("damage_cubes",),
     "inspection_report": ("damage_cubes",),
     "element_labels": ("element_labels",),

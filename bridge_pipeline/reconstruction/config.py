@@ -7,11 +7,104 @@ from typing import Literal
 
 from bridge_pipeline.core.config import HashedConfig
 
-__all__ = ["SPARSE_PRESETS", "SparseConfig"]
+__all__ = ["SPARSE_PRESETS", "CoregisterConfig", "SparseConfig"]
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]
 CameraModeName = Literal["auto", "single", "per_image"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CoregisterConfig(HashedConfig):
+    """Co-registration of an inspection's model to the previous inspection's
+    (:func:`~bridge_pipeline.reconstruction.coregister.coregister_to_previous`).
+
+    Attributes
+    ----------
+    max_pairs_per_image : int
+        Each current image is matched with at most this many previous images (the ones
+        nearest in position and viewing direction): bounds the cost (linear in images).
+    min_radius_m, radius_standoffs : float
+        A previous image is a candidate when its centre is within
+        ``max(min_radius_m, radius_standoffs * standoff)`` of the current image's centre
+        (standoff: the image's median distance to its 3-D points). Generous, because the
+        two centres carry each flight's own GPS bias (1-3 m, up to ~10 m).
+    max_view_angle_deg : float
+        ... and their viewing directions differ by at most this (SIFT matches poorly
+        beyond ~40 deg).
+    ratio_test : float
+        Lowe's ratio: a match is kept when its nearest descriptor is closer than this
+        times the second nearest.
+    max_epipolar_error_px : float
+        RANSAC threshold of the fundamental matrix verifying each image pair (pixels of
+        the undistorted full-resolution image).
+    min_pair_matches : int
+        Verified matches (with 3-D points on both sides) a pair needs to contribute.
+    max_error_m : float
+        RANSAC inlier threshold of the 3-D similarity between the two models, metres.
+    min_inliers : int
+        Validity: 3-D correspondences that must agree with the similarity.
+    min_pairs : int
+        Validity: image pairs that each contribute at least ``min_pair_inliers`` inliers.
+    min_pair_inliers : int
+    min_spread_fraction : float
+        Validity: the inliers' spread (standard deviation along the flight's long axis)
+        must reach this fraction of the spread of the current camera centres: the
+        correspondences cover the bridge, not one patch.
+    min_spread_m : float
+        Validity: and their spread across that axis at least this (not one line).
+    max_rms_m : float
+        Validity: RMS of the inliers' 3-D residuals.
+    max_shift_m : float
+        Plausibility: largest move of the current camera centroid (GPS biases of two
+        flights differ by metres; tens of metres is a wrong match).
+    max_scale_change : float
+        Plausibility: ``|scale - 1|`` of the correction (GPS-scaled models: 1-3 %).
+    max_rotation_deg : float
+        Plausibility: rotation angle of the correction (GPS-only frames: 1-2 deg of roll
+        uncertainty each).
+    """
+
+    max_pairs_per_image: int = 3
+    min_radius_m: float = 10.0
+    radius_standoffs: float = 3.0
+    max_view_angle_deg: float = 35.0
+    ratio_test: float = 0.8
+    max_epipolar_error_px: float = 4.0
+    min_pair_matches: int = 15
+    max_error_m: float = 0.20
+    min_inliers: int = 50
+    min_pairs: int = 3
+    min_pair_inliers: int = 10
+    min_spread_fraction: float = 0.3
+    min_spread_m: float = 0.5
+    max_rms_m: float = 0.10
+    max_shift_m: float = 25.0
+    max_scale_change: float = 0.05
+    max_rotation_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        for field in ("max_pairs_per_image", "min_pair_matches", "min_pairs"):
+            if getattr(self, field) < 1:
+                raise ValueError(f"coregistration {field} must be >= 1, got {getattr(self, field)}")
+        if self.min_inliers < 3:
+            raise ValueError(f"coregistration min_inliers must be >= 3, got {self.min_inliers}")
+        for field in (
+            "min_radius_m",
+            "max_view_angle_deg",
+            "max_epipolar_error_px",
+            "max_error_m",
+            "max_rms_m",
+            "max_shift_m",
+            "max_scale_change",
+            "max_rotation_deg",
+        ):
+            if not getattr(self, field) > 0:
+                raise ValueError(
+                    f"coregistration {field} must be > 0, got {getattr(self, field)!r}"
+                )
+        if not 0.0 < self.ratio_test <= 1.0:
+            raise ValueError(f"coregistration ratio_test must be in (0, 1], got {self.ratio_test}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +178,13 @@ class SparseConfig(HashedConfig):
         across thread counts).
     num_threads : int
         Threads for COLMAP (-1: all cores).
+    coregister : bool
+        Anchor the model to the previous inspection of the same bridge (its georeference
+        replaced by one co-registered to the previous model; see ``docs/reconstruction.md``,
+        "Co-registration"). A model georeferenced with GCPs keeps its GCP georeference
+        (the co-registration is only reported).
+    coregistration : CoregisterConfig
+        Its pairing, matching and validity thresholds.
     """
 
     name: str = "default"
@@ -114,8 +214,16 @@ class SparseConfig(HashedConfig):
     min_model_fraction: float = 0.25
     seed: int = 0
     num_threads: int = -1
+    coregister: bool = True
+    coregistration: CoregisterConfig = CoregisterConfig()
 
     def __post_init__(self) -> None:
+        if isinstance(self.coregistration, dict):  # from JSON / run config
+            object.__setattr__(self, "coregistration", CoregisterConfig(**self.coregistration))
+        if not isinstance(self.coregistration, CoregisterConfig):
+            raise ValueError(
+                f"coregistration must be a CoregisterConfig, got {type(self.coregistration)}"
+            )
         if self.pairing not in ("auto", "spatial", "sequential", "exhaustive"):
             raise ValueError(
                 f"pairing must be auto, spatial, sequential or exhaustive, got {self.pairing!r}"

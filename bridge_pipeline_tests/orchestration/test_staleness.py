@@ -344,7 +344,8 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
     world["run"](stand_in(), ("BR-1", "2026-06-01"))
     assert pairs(world["scan"]()) == set()  # processed in date order: all fresh
     # The earlier inspection's photos are uploaded again, changed: it re-runs, and then
-    # the later inspection's growth and cube matching have a new baseline.
+    # the later inspection's co-registration (its sparse model is anchored to the earlier
+    # one), growth and cube matching have a new baseline.
     up = landing / "BR-1" / "2026-04-01"
     write_jpeg(up / "DJI_0077.JPG", seed=77, gps=(46.8773, -96.7898, 280.0))
     write_ready(up)
@@ -353,6 +354,10 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
     got = {a.asset: a.reason for s in scan.stale for a in s.assets}
     assert {s.partition for s in scan.stale} == {"BR-1|2026-06-01"}
     assert set(got) == {
+        "sparse_reconstruction",
+        "dense_reconstruction",
+        "georeferenced_cloud",
+        "mapped_defects",
         "growth_diffs",
         "damage_cubes",
         "gis_layers",
@@ -362,5 +367,9 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
     }
     assert got["growth_diffs"].startswith("previous inspection BR-1/2026-04-01 has a newer")
     assert got["damage_cubes"] == "previous inspection BR-1/2026-04-01 has a newer damage_cubes"
+    assert got["sparse_reconstruction"] == (
+        "previous inspection BR-1/2026-04-01 has a newer sparse_reconstruction"
+    )
+    assert got["dense_reconstruction"] == "upstream sparse_reconstruction re-runs"
     world["run"](stand_in(), ("BR-1", "2026-06-01"), sorted(got))
     assert pairs(world["scan"]()) == set()

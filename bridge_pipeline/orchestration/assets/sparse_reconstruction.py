@@ -2,6 +2,11 @@
 
 A thin adapter over :func:`bridge_pipeline.reconstruction.run_sparse`; quality checks
 come from :func:`bridge_pipeline.reconstruction.assess` (ERROR ones block downstream).
+The model is then anchored to the latest earlier inspection of the same bridge that has a
+sparse model (found through the store; its key is in the metadata as ``anchored_to``) by
+:func:`bridge_pipeline.reconstruction.coregister.coregister_to_previous`, inside the
+stage's atomic write. A rerun of an earlier inspection does not mark this one stale by
+itself (the stale scan reads ``PREVIOUS_INSPECTION_DEPS``).
 """
 
 import pandas as pd
@@ -26,7 +31,14 @@ from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
-from bridge_pipeline.reconstruction import SPARSE_PRESETS, ReconstructionError, assess, run_sparse
+from bridge_pipeline.reconstruction import (
+    SPARSE_PRESETS,
+    ReconstructionError,
+    assess,
+    read_sparse_result,
+    run_sparse,
+)
+from bridge_pipeline.reconstruction.coregister import coregister_to_previous
 
 STAGE = "sparse_reconstruction"
 # ERROR checks block the stages downstream of this one for the partition.
@@ -46,6 +58,9 @@ class SparseReconstructionConfig(Config):
         default=None, description="auto | spatial | sequential | exhaustive (override)"
     )
     mapper: str | None = Field(default=None, description="incremental | global (override)")
+    coregister: bool | None = Field(
+        default=None, description="anchor to the previous inspection of the bridge (override)"
+    )
 
     def build(self):
         return preset_with_overrides(
@@ -54,6 +69,7 @@ class SparseReconstructionConfig(Config):
             max_image_size_px=self.max_image_size_px,
             pairing=self.pairing,
             mapper=self.mapper,
+            coregister=self.coregister,
         )
 
 
@@ -81,18 +97,27 @@ def sparse_reconstruction(
     catalogue = pd.read_parquet(images / "catalogue.parquet")
     flight = read_flight_json(images / FLIGHT_FILE) if (images / FLIGHT_FILE).is_file() else {}
     gcps = images / "gcps.csv"
+    cfg = config.build()
+    prev = st.previous_inspection(key, (STAGE,))
     try:
         with st.write_stage(key, STAGE) as out:
-            result = run_sparse(
+            run_sparse(
                 images / "images",
                 list(catalogue["file"]),
                 out,
-                config.build(),
+                cfg,
                 gps=catalogue,
                 flight=flight,
                 gcps_csv=gcps if gcps.is_file() else None,
                 log_path=out / "colmap.log",
             )
+            coreg = coregister_to_previous(
+                out,
+                st.stage_dir(prev, STAGE) if prev else None,
+                cfg,
+                previous_key=str(prev) if prev else None,
+            )
+            result = read_sparse_result(out)  # with the anchored figures
     except ReconstructionError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     folder = st.stage_dir(key, STAGE)
@@ -126,6 +151,7 @@ def sparse_reconstruction(
             else float("nan"),
             "left_out": MetadataValue.json([x.__dict__ for x in result.left_out][:50]),
             "pairing": result.pairing,
+            **coreg.summary(),
             "config": f"{result.config_name} ({result.config_hash[:8]})",
             "model": MetadataValue.path(str(folder / "model")),
             **({"cameras_over_gps": image_md(plot)} if plot.is_file() else {}),
