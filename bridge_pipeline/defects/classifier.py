@@ -18,10 +18,9 @@ import cv2
 import numpy as np
 
 from bridge_pipeline.defects.features import (
-    candidate_pixels,
-    compute_maps,
-    context_features,
-    pixel_features,
+    _context_features,
+    candidate_features,
+    context_feature_names,
 )
 from bridge_pipeline.defects.model import CrackModel
 
@@ -75,19 +74,21 @@ def crack_probability(gray: np.ndarray, model: CrackModel) -> np.ndarray:
         raise ValueError(f"expected a 2-D uint8 image, got {gray.dtype} {gray.shape}")
     prob = np.zeros(gray.shape, np.float32)
     fp = model.feature_params
-    maps = compute_maps(gray, fp)
-    cand = candidate_pixels(maps, fp)
+    cand, x1 = candidate_features(gray, fp)
     if len(cand) == 0:
         return prob
-    x1 = pixel_features(maps, cand, fp)
     p = model.stage1.predict(x1)
+    flat = prob.reshape(-1)
+    # The stage-1 probabilities, scattered into the photo, are what the context features
+    # are computed from; the stage-2 ones then replace them where stage 2 runs.
+    flat[cand.flat[0]] = p
     rows = np.flatnonzero(p >= fp.context_min_p1)
     if rows.size:
-        ctx = context_features(p, cand, fp, gray.shape, rows=rows)
-        p2 = model.stage2.predict(np.concatenate([x1[:, rows], ctx], axis=0))
-        p = p.copy()
-        p[rows] = p2
-    prob.ravel()[cand.flat[0]] = p
+        n1 = x1.shape[0]
+        x2 = np.empty((n1 + len(context_feature_names(fp)), rows.size), np.float32)
+        np.take(x1, rows, axis=1, out=x2[:n1], mode="clip")
+        _context_features(prob, p, cand, fp, rows, x2[n1:])
+        flat[np.take(cand.flat[0], rows, mode="clip")] = model.stage2.predict(x2)
     return prob
 
 

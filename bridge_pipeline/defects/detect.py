@@ -19,7 +19,7 @@ import numpy as np
 from bridge_pipeline.defects.classifier import crack_mask, crack_probability
 from bridge_pipeline.defects.config import DetectorConfig
 from bridge_pipeline.defects.imageio import to_gray8
-from bridge_pipeline.defects.measure import measure_and_clean
+from bridge_pipeline.defects.measure import measure_defects
 from bridge_pipeline.defects.model import CrackModel, load_model
 from bridge_pipeline.defects.report import detect_report
 from bridge_pipeline.defects.spall import detect_spalls
@@ -134,11 +134,11 @@ def detect_defects(
         model = cached_model(config.resolved_model_path)
     crack, score = _crack_score(gray, config, model)
     spall, spall_score = detect_spalls(gray, config.spall)
-    union = crack | spall
     if spall.any():
+        union = crack | spall
         score = np.where(spall & ~crack, spall_score, score).astype(np.float32)
-    rows, _ = measure_and_clean(
-        union, image=name, prob=score, spall_mask=spall, params=config.measure
-    )
+    else:
+        union = crack  # (a fresh array: nothing else holds it)
+    rows = measure_defects(union, image=name, prob=score, spall_mask=spall, params=config.measure)
     score *= union
     return Detection(union.view(np.uint8) * np.uint8(255), score, spall, rows)

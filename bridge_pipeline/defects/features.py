@@ -21,9 +21,11 @@ A second, "auto-context" set describes the first-stage crack probability around 
 (pooled, dilated and blurred at 1/2 and 1/4 resolution, line-integrated at 1/8): pixels in a
 continuous chain of confident neighbours are cracks, isolated ones are texture.
 
-Maps are computed on whole images with OpenCV; features are gathered only at candidate
-pixels (dark-ridge response above a low threshold at any scale, a few per cent of the
-image), which keeps a 12 MP photo within the time budget.
+Maps are computed with OpenCV; features are gathered only at candidate pixels (dark-ridge
+response above a low threshold at any scale, a few per cent of the image), which keeps a
+12 MP photo within the time budget. Detection (:func:`candidate_features`) computes the
+full-resolution maps in bands of rows and keeps only their values at the candidates;
+training (:func:`compute_maps`) keeps the whole maps; both give the same features.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ __all__ = [
     "CandidatePixels",
     "FeatureMaps",
     "FeatureParams",
+    "candidate_features",
     "candidate_pixels",
     "compute_maps",
     "context_feature_names",
@@ -167,32 +170,87 @@ def _line_max_min(
     }
     margin = max(max(ns) * max(abs(v[0]), abs(v[1])) for v, ns in plan.items()) // 2 + 1
     padded = cv2.copyMakeBorder(r, margin, margin, margin, margin, cv2.BORDER_REFLECT)
-    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    out = {n: (np.empty((h, w), np.float32), np.empty((h, w), np.float32)) for n in lengths_px}
+    # In bands of rows, so that the blocks stay in cache. Every direction steps down
+    # (dy >= 0) and each sample of a band's pixels lies within ``margin`` rows of it,
+    # so a band of padded rows [y, y + band + 2 margin) gives its pixels exactly the
+    # sums of the whole padded image.
+    band = max(_LINE_BAND_ROWS, 2 * margin)
+    for y in range(0, h, band):
+        hb = min(band, h - y)
+        _line_band(
+            padded[y : y + hb + 2 * margin],
+            hb,
+            w,
+            margin,
+            plan,
+            lengths_px,
+            {n: (mx[y : y + hb], mn[y : y + hb]) for n, (mx, mn) in out.items()},
+        )
+    return out
+
+
+_LINE_BAND_ROWS = 64
+
+
+def _line_band(padded, h, w, margin, plan, lengths_px, out) -> None:
+    """:func:`_line_max_min` of the ``h`` rows centred in ``padded`` into ``out``.
+
+    (OpenCV's add / max / min on float32 are IEEE operations like NumPy's, and faster
+    on these strided views.)
+    """
+    hp, wp = padded.shape
+    first = True
     for (vx, vy), steps in plan.items():
         # blocks[b][y, x] = sum of b samples starting at (y, x) along the direction
+        # (where the b samples leave the padded rows, the shorter sum: never read)
         blocks = {1: padded}
         b = 1
         while 2 * b <= max(steps):
-            nxt = blocks[b].copy()
-            dst, src = _shift_slices(*padded.shape, b * vy, b * vx)
-            nxt[dst] += blocks[b][src]
+            prev = blocks[b]
+            dst, src = _shift_slices(hp, wp, b * vy, b * vx)
+            nxt = np.empty_like(prev)
+            cv2.add(prev[dst], prev[src], nxt[dst])
+            _copy_outside(nxt, prev, dst)
             blocks[2 * b] = nxt
             b *= 2
         for length, n in zip(lengths_px, steps, strict=True):
+            # The mean over the n samples centred on each pixel: a sum of blocks,
+            # largest first (the same additions, in the same order, as adding them one
+            # by one to zeros), times 1 / n.
             off = -((n - 1) // 2)
-            acc = np.zeros_like(padded)
+            terms = []
             for size in sorted(blocks, reverse=True):
                 if n & size:
-                    dst, src = _shift_slices(*padded.shape, off * vy, off * vx)
-                    acc[dst] += blocks[size][src]
+                    y0, x0 = margin + off * vy, margin + off * vx
+                    terms.append(blocks[size][y0 : y0 + h, x0 : x0 + w])
                     off += size
-            mean = acc[margin : margin + h, margin : margin + w] * np.float32(1.0 / n)
-            if length in out:
-                np.maximum(out[length][0], mean, out=out[length][0])
-                np.minimum(out[length][1], mean, out=out[length][1])
+            mx, mn = out[length]
+            mean = mx if first else np.empty((h, w), np.float32)
+            if len(terms) == 1:
+                mean[...] = terms[0]
             else:
-                out[length] = (mean, mean.copy())
-    return out
+                cv2.add(terms[0], terms[1], mean)
+                for t in terms[2:]:
+                    cv2.add(mean, t, mean)
+            mean *= np.float32(1.0 / n)
+            if first:
+                mn[...] = mx
+            else:
+                cv2.max(mx, mean, mx)
+                cv2.min(mn, mean, mn)
+        first = False
+
+
+def _copy_outside(dst_arr: np.ndarray, src_arr: np.ndarray, region) -> None:
+    """Copy ``src_arr`` into ``dst_arr`` outside the rectangle ``region`` (two slices)."""
+    rows, cols = region
+    r0, r1 = rows.start, rows.stop
+    c0, c1 = cols.start, cols.stop
+    dst_arr[:r0] = src_arr[:r0]
+    dst_arr[r1:] = src_arr[r1:]
+    dst_arr[r0:r1, :c0] = src_arr[r0:r1, :c0]
+    dst_arr[r0:r1, c1:] = src_arr[r0:r1, c1:]
 
 
 def _downsample(a: np.ndarray) -> np.ndarray:
@@ -224,6 +282,86 @@ class FeatureMaps:
     levels: list[dict[str, np.ndarray]]
 
 
+def _aligned_empty(shape: tuple[int, int], first: int = 0) -> np.ndarray:
+    """An empty float32 array placed so that element ``i`` lies at 16 + 4 (first + i)
+    mod 32 bytes.
+
+    OpenCV's ``magnitude`` (Intel IPP inside) rounds the last bit of some results
+    differently depending on where its output lies relative to 32-byte boundaries. A
+    photo-sized array from ``malloc`` always starts at 16 mod 32 (a fresh memory mapping
+    plus the allocator's 16-byte header), smaller ones wherever the heap puts them, so
+    the Hessian of small images (and of the coarser levels) varied in the last bit from
+    run to run. With this placement every Hessian is computed as for a photo-sized
+    array, every time; ``first`` places a band of rows that starts at element ``first``
+    of the whole map.
+    """
+    n = shape[0] * shape[1]
+    buf = np.empty(n + 8, np.float32)
+    skip = ((16 + 4 * first - buf.ctypes.data) % 32) // 4
+    return buf[skip : skip + n].reshape(shape)
+
+
+def _hessian(g8: np.ndarray, k: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Largest Hessian eigenvalue and trace of an 8-bit image (Sobel aperture ``k``).
+
+    ``first``: index, in the whole image, of the first element of ``g8`` (see
+    :func:`_aligned_empty`).
+    """
+    # Second derivatives straight from the 8-bit image: a 5x5 Sobel includes its own
+    # smoothing, which saves a float conversion and a blur of the full photo. The values
+    # are integers: up to 5 x 5, they and their sums and differences fit in 16 bits
+    # (|xx - yy| <= 2 * 32 * 255), which is twice as fast to filter as float32 and gives
+    # the same float32 values once converted.
+    depth = cv2.CV_16S if k <= 5 else cv2.CV_32F
+    xx = cv2.Sobel(g8, depth, 2, 0, ksize=k)
+    yy = cv2.Sobel(g8, depth, 0, 2, ksize=k)
+    xy2 = cv2.Sobel(g8, depth, 1, 1, ksize=k, scale=2.0)
+    trace = cv2.add(xx, yy, dtype=cv2.CV_32F)
+    diff = cv2.subtract(xx, yy, dtype=cv2.CV_32F)
+    if xy2.dtype != np.float32:
+        xy2 = xy2.astype(np.float32)
+    # largest Hessian eigenvalue: (trace + sqrt((xx - yy)^2 + 4 xy^2)) / 2
+    mag = cv2.magnitude(diff, xy2, _aligned_empty(diff.shape, first))
+    lam = cv2.addWeighted(trace, 0.5, mag, 0.5, 0.0, diff)
+    return lam, trace
+
+
+def _blackhat(g8: np.ndarray, d: int) -> np.ndarray:
+    se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+    return cv2.morphologyEx(g8, cv2.MORPH_BLACKHAT, se)
+
+
+def _pyramid_and_stats(
+    gray: np.ndarray, params: FeatureParams
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    if gray.ndim != 2 or gray.dtype != np.uint8:
+        raise ValueError(f"expected a 2-D uint8 image, got {gray.dtype} {gray.shape}")
+    pyr8 = [gray]
+    for _ in range(_N_LEVELS - 1):
+        pyr8.append(_downsample(pyr8[-1]))
+    q = pyr8[-1].astype(np.float32)
+    win = (params.stats_window_px, params.stats_window_px)
+    mean = cv2.blur(q, win, borderType=cv2.BORDER_REFLECT)
+    var = cv2.blur(q * q, win, borderType=cv2.BORDER_REFLECT) - mean * mean
+    sd = np.sqrt(np.maximum(var, 0.0)) + np.float32(params.sd_floor)
+    return pyr8, mean, sd
+
+
+def _level_maps(
+    g8: np.ndarray, lvl: int, params: FeatureParams, sd: np.ndarray
+) -> dict[str, np.ndarray]:
+    lam, trace = _hessian(g8, params.hessian_aperture_px)
+    maps = {"lam": lam, "trace": trace}
+    for d in params.level_discs(lvl):
+        maps[f"bh{d}"] = _blackhat(g8, d)
+    lengths = params.level_line_lengths(lvl)
+    if lengths:
+        ridge = np.maximum(lam / sd, 0.0)
+        for length, (mx, mn) in _line_max_min(ridge, lengths).items():
+            maps[f"line{length}_max"], maps[f"line{length}_min"] = mx, mn
+    return maps
+
+
 def compute_maps(gray: np.ndarray, params: FeatureParams) -> FeatureMaps:
     """Compute the whole-image feature maps of one grayscale image.
 
@@ -236,39 +374,9 @@ def compute_maps(gray: np.ndarray, params: FeatureParams) -> FeatureMaps:
     -------
     FeatureMaps
     """
-    if gray.ndim != 2 or gray.dtype != np.uint8:
-        raise ValueError(f"expected a 2-D uint8 image, got {gray.dtype} {gray.shape}")
-    h, w = gray.shape
-    pyr8 = [gray]
-    for _ in range(_N_LEVELS - 1):
-        pyr8.append(_downsample(pyr8[-1]))
-    q = pyr8[-1].astype(np.float32)
-    win = (params.stats_window_px, params.stats_window_px)
-    mean = cv2.blur(q, win, borderType=cv2.BORDER_REFLECT)
-    var = cv2.blur(q * q, win, borderType=cv2.BORDER_REFLECT) - mean * mean
-    sd = np.sqrt(np.maximum(var, 0.0)) + np.float32(params.sd_floor)
-    k = params.hessian_aperture_px
-    levels: list[dict[str, np.ndarray]] = []
-    for lvl, g8 in enumerate(pyr8):
-        # Second derivatives straight from the 8-bit image: a 5x5 Sobel includes its own
-        # smoothing, which saves a float conversion and a blur of the full photo.
-        xx = cv2.Sobel(g8, cv2.CV_32F, 2, 0, ksize=k)
-        yy = cv2.Sobel(g8, cv2.CV_32F, 0, 2, ksize=k)
-        xy2 = cv2.Sobel(g8, cv2.CV_32F, 1, 1, ksize=k, scale=2.0)
-        trace = cv2.add(xx, yy)
-        # largest Hessian eigenvalue: (trace + sqrt((xx - yy)^2 + 4 xy^2)) / 2
-        lam = cv2.addWeighted(trace, 0.5, cv2.magnitude(cv2.subtract(xx, yy), xy2), 0.5, 0.0)
-        maps = {"lam": lam, "trace": trace}
-        for d in params.level_discs(lvl):
-            se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
-            maps[f"bh{d}"] = cv2.morphologyEx(g8, cv2.MORPH_BLACKHAT, se)
-        lengths = params.level_line_lengths(lvl)
-        if lengths:
-            ridge = np.maximum(lam / sd, 0.0)
-            for length, (mx, mn) in _line_max_min(ridge, lengths).items():
-                maps[f"line{length}_max"], maps[f"line{length}_min"] = mx, mn
-        levels.append(maps)
-    return FeatureMaps((h, w), gray, mean, sd, levels)
+    pyr8, mean, sd = _pyramid_and_stats(gray, params)
+    levels = [_level_maps(g8, lvl, params, sd) for lvl, g8 in enumerate(pyr8)]
+    return FeatureMaps(gray.shape, gray, mean, sd, levels)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -340,26 +448,154 @@ def pixel_features(maps: FeatureMaps, cand: CandidatePixels, params: FeaturePara
     ndarray, shape (len(pixel_feature_names(params)), N), float32
         Feature-major (one row per feature): gathering and the MLP are faster this way.
     """
+    level0 = {k: v.ravel()[cand.flat[0]] for k, v in maps.levels[0].items()}
+    return _pixel_features(maps, cand, params, level0)
+
+
+def _pixel_features(
+    maps: FeatureMaps, cand: CandidatePixels, params: FeatureParams, level0: dict[str, np.ndarray]
+) -> np.ndarray:
+    """:func:`pixel_features`, with the full-resolution values already gathered
+    (``level0``: the level-0 maps at the candidates; ``maps.levels[0]`` is not used)."""
+    # (written in place into the output rows: the same operations on the same values
+    # as forming each expression and copying it in)
     top = _N_LEVELS - 1
     out = np.empty((len(pixel_feature_names(params)), len(cand)), np.float32)
-    inv_sd = 1.0 / maps.sd.ravel()[cand.flat[top]]
-    out[0] = (maps.gray.ravel()[cand.flat[0]] - maps.mean.ravel()[cand.flat[top]]) * inv_sd
-    out[1] = 1.0 / inv_sd
+    inv_sd = 1.0 / _take(maps.sd, cand.flat[top])
+    np.subtract(_take(maps.gray, cand.flat[0]), _take(maps.mean, cand.flat[top]), out=out[0])
+    out[0] *= inv_sd
+    np.divide(1.0, inv_sd, out=out[1])
     j = 2
-    for lvl, m in enumerate(maps.levels):
-        idx = cand.flat[lvl]
-        lam = m["lam"].ravel()[idx]
-        out[j] = lam * inv_sd
-        out[j + 1] = (m["trace"].ravel()[idx] - lam) * inv_sd
+    for lvl in range(_N_LEVELS):
+        if lvl == 0:
+            m = level0
+            lam = m["lam"]
+            out[j + 1] = m["trace"]
+        else:
+            m, idx = maps.levels[lvl], cand.flat[lvl]
+            lam = _take(m["lam"], idx)
+            _take(m["trace"], idx, out[j + 1])
+        np.multiply(lam, inv_sd, out=out[j])
+        out[j + 1] -= lam
+        out[j + 1] *= inv_sd
         j += 2
         for d in params.level_discs(lvl):
-            out[j] = m[f"bh{d}"].ravel()[idx] * inv_sd
+            bh = m[f"bh{d}"] if lvl == 0 else _take(m[f"bh{d}"], idx)
+            np.multiply(bh, inv_sd, out=out[j])
             j += 1
         for length in params.level_line_lengths(lvl):
-            out[j] = m[f"line{length}_max"].ravel()[idx]
-            out[j + 1] = m[f"line{length}_min"].ravel()[idx]
+            for i, kind in enumerate(("max", "min")):
+                name = f"line{length}_{kind}"
+                if lvl == 0:
+                    out[j + i] = m[name]
+                else:
+                    _take(m[name], idx, out[j + i])
             j += 2
     return out
+
+
+def _take(a: np.ndarray, idx: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``a.ravel()[idx]`` (indices known to be valid; ``mode="clip"`` is the fast path
+    of ``np.take`` that does not buffer ``out``)."""
+    return np.take(a.reshape(-1), idx, out=out, mode="clip")
+
+
+# Rows of full-resolution maps computed at a time by :func:`candidate_features`.
+_BAND_ROWS = 64
+
+
+def _nearest_index(n_src: int, n_dst: int) -> np.ndarray:
+    """Source index of each destination index of ``cv2.resize(..., INTER_NEAREST)``."""
+    idx = np.arange(n_src, dtype=np.float32).reshape(1, n_src)
+    out = cv2.resize(idx, (n_dst, 1), interpolation=cv2.INTER_NEAREST)
+    return out.reshape(n_dst).astype(np.intp)
+
+
+def candidate_features(
+    gray: np.ndarray, params: FeatureParams
+) -> tuple[CandidatePixels, np.ndarray]:
+    """Candidate pixels and their first-stage features, without full-resolution maps.
+
+    Gives exactly ``cand = candidate_pixels(maps, params)`` and
+    ``pixel_features(maps, cand, params)`` of ``maps = compute_maps(gray, params)``, but
+    computes the full-resolution maps in bands of rows, finds the band's candidates and
+    gathers their values at once, while the band is in cache: the photo-sized float maps
+    (most of the time of :func:`compute_maps`) are never stored.
+
+    Returns
+    -------
+    cand : CandidatePixels
+    features : ndarray, shape (len(pixel_feature_names(params)), N), float32
+    """
+    pyr8, mean, sd = _pyramid_and_stats(gray, params)
+    h, w = gray.shape
+    levels = [{}] + [_level_maps(g8, lvl, params, sd) for lvl, g8 in enumerate(pyr8) if lvl]
+    maps = FeatureMaps((h, w), gray, mean, sd, levels)
+    thr = sd * np.float32(params.candidate_ridge)
+    lam1 = levels[1]["lam"]
+    thr1 = cv2.resize(thr, (lam1.shape[1], lam1.shape[0]), interpolation=cv2.INTER_NEAREST)
+    coarse = (lam1 > thr1).view(np.uint8)
+    # cv2.resize(thr / coarse, (w, h), INTER_NEAREST), one band of rows at a time
+    # (the columns by resizing to full width only: the same column map)
+    thr_rows = _nearest_index(thr.shape[0], h)
+    thr_x = cv2.resize(thr, (w, thr.shape[0]), interpolation=cv2.INTER_NEAREST)
+    coarse_rows = _nearest_index(coarse.shape[0], h)
+    coarse_x = cv2.resize(coarse, (w, coarse.shape[0]), interpolation=cv2.INTER_NEAREST)
+    coarse_x = coarse_x.view(bool)
+    k = params.hessian_aperture_px
+    discs = params.level_discs(0)
+    # Rows beyond the band that its values depend on: the Sobel aperture's radius, and
+    # the closing (dilation then erosion) of the black-hat transform: twice the disc's.
+    context = max([k // 2] + [2 * (d // 2) for d in discs])
+    # Index of each candidate's pixel at the coarser levels, as candidate_pixels computes
+    # it; its clipping changes nothing when a level has a pixel for the last row / column
+    # of the photo, as repeated halving ensures, and is then skipped.
+    coarser = []
+    for lvl in range(1, _N_LEVELS):
+        hl, wl = levels[lvl]["lam"].shape
+        coarser.append((lvl, hl, wl, (h - 1) >> lvl > hl - 1, (w - 1) >> lvl > wl - 1))
+    names = ["lam", "trace"] + [f"bh{d}" for d in discs]
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in ["rows", "cols", *names]}
+    flat_parts: list[list[np.ndarray]] = [[] for _ in range(_N_LEVELS)]
+    thr_band = np.empty((_BAND_ROWS, w), np.float32)
+    c_band = np.empty((_BAND_ROWS, w), bool)
+    for r0 in range(0, h, _BAND_ROWS):
+        r1 = min(r0 + _BAND_ROWS, h)
+        a, b = max(r0 - context, 0), min(r1 + context, h)
+        g = gray[a:b]
+        lam, trace = _hessian(g, k, first=a * w)
+        band = {"lam": lam[r0 - a : r1 - a], "trace": trace[r0 - a : r1 - a]}
+        for d in discs:
+            band[f"bh{d}"] = _blackhat(g, d)[r0 - a : r1 - a]
+        n = r1 - r0
+        np.take(thr_x, thr_rows[r0:r1], axis=0, out=thr_band[:n], mode="clip")
+        np.take(coarse_x, coarse_rows[r0:r1], axis=0, out=c_band[:n], mode="clip")
+        c = c_band[:n]
+        c |= band["lam"] > thr_band[:n]
+        idx = np.flatnonzero(c)
+        for name, v in band.items():
+            parts[name].append(_take(v, idx))
+        rr = idx // w
+        cc = idx - rr * w
+        rr += r0
+        parts["rows"].append(rr)
+        parts["cols"].append(cc)
+        flat_parts[0].append(idx + r0 * w)
+        for lvl, hl, wl, clip_r, clip_c in coarser:
+            rl, cl = rr >> lvl, cc >> lvl
+            if clip_r:
+                rl = np.minimum(rl, hl - 1)
+            if clip_c:
+                cl = np.minimum(cl, wl - 1)
+            rl *= wl
+            rl += cl
+            flat_parts[lvl].append(rl)
+    rows = np.concatenate(parts.pop("rows"))
+    cols = np.concatenate(parts.pop("cols"))
+    flat = [np.concatenate(f) for f in flat_parts]
+    level0 = {name: np.concatenate(v) for name, v in parts.items()}
+    cand = CandidatePixels(rows, cols, flat)
+    return cand, _pixel_features(maps, cand, params, level0)
 
 
 def context_feature_names(params: FeatureParams) -> list[str]:
@@ -394,26 +630,40 @@ def context_features(
     ndarray, shape (len(context_feature_names(params)), len(rows)), float32
     """
     h, w = shape
-    full = np.zeros(h * w, np.float32)
-    full[cand.flat[0]] = prob
+    full = np.zeros((h, w), np.float32)
+    full.reshape(-1)[cand.flat[0]] = prob
+    n = len(cand) if rows is None else len(rows)
+    out = np.empty((len(context_feature_names(params)), n), np.float32)
+    return _context_features(full, prob, cand, params, rows, out)
+
+
+def _context_features(
+    full: np.ndarray,
+    prob: np.ndarray,
+    cand: CandidatePixels,
+    params: FeatureParams,
+    rows: np.ndarray | None,
+    out: np.ndarray,
+) -> np.ndarray:
+    """:func:`context_features` into ``out``, from ``full``: the first-stage
+    probabilities scattered into a zero image of the photo's shape."""
     sel = cand if rows is None else cand.subset(rows)
-    out = np.empty((len(context_feature_names(params)), len(sel)), np.float32)
-    out[0] = prob if rows is None else prob[rows]
-    l1 = _downsample(full.reshape(h, w))
-    out[1] = l1.ravel()[sel.flat[1]]
-    out[2] = cv2.GaussianBlur(l1, (0, 0), 3.0).ravel()[sel.flat[1]]
+    out[0] = prob if rows is None else _take(prob, rows)
+    l1 = _downsample(full)
+    _take(l1, sel.flat[1], out[1])
+    _take(cv2.GaussianBlur(l1, (0, 0), 3.0), sel.flat[1], out[2])
     l2 = _downsample(l1)
     idx = sel.flat[2]
-    out[3] = l2.ravel()[idx]
-    out[4] = cv2.dilate(l2, np.ones((3, 3), np.uint8)).ravel()[idx]
-    out[5] = cv2.GaussianBlur(l2, (0, 0), 3.0).ravel()[idx]
+    _take(l2, idx, out[3])
+    _take(cv2.dilate(l2, np.ones((3, 3), np.uint8)), idx, out[4])
+    _take(cv2.GaussianBlur(l2, (0, 0), 3.0), idx, out[5])
     # Line integrals at 1/8 resolution: a chain of confident pixels, seen from afar.
     l3 = _downsample(l2)
     h3, w3 = l3.shape
     idx3 = np.minimum(sel.rows >> 3, h3 - 1) * w3 + np.minimum(sel.cols >> 3, w3 - 1)
     j = 6
     for mx, mn in _line_max_min(l3, params.context_line_lengths_px).values():
-        out[j] = mx.ravel()[idx3]
-        out[j + 1] = mn.ravel()[idx3]
+        _take(mx, idx3, out[j])
+        _take(mn, idx3, out[j + 1])
         j += 2
     return out

@@ -177,16 +177,27 @@ def _thin(m: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np
     flat[idx] = 1
     # Raveled offsets of the neighbours with weights 1, 2, 4, ..., 128 in _WEIGHTS.
     offsets = (-row, -row + 1, 1, row + 1, row, row - 1, -1, -row - 1)
+    # Bit t of ``dirty``: the pixel's neighbourhood may have changed since sub-iteration
+    # t last kept it. A kept pixel whose neighbours stay is kept again, so only the
+    # dirty ones are looked at (after the first passes, a few per cent).
+    dirty = np.zeros_like(flat)
+    dirty[idx] = 3
     while idx.size:
         changed = False
-        for table in (_ZS1, _ZS2):
-            code = flat[idx + offsets[0]]
-            for bit in range(1, 8):
-                code |= flat[idx + offsets[bit]] << np.uint8(bit)
-            remove = table[code]
-            if remove.any():
-                flat[idx[remove]] = 0
-                idx = idx[~remove]
+        for bit, table in ((1, _ZS1), (2, _ZS2)):
+            look = idx[(dirty[idx] & bit) != 0]
+            if not look.size:
+                continue
+            dirty[look] &= np.uint8(~bit & 3)
+            code = flat[look + offsets[0]]
+            for k in range(1, 8):
+                code |= flat[look + offsets[k]] << np.uint8(k)
+            remove = look[table[code]]
+            if remove.size:
+                flat[remove] = 0
+                for off in offsets:
+                    dirty[remove + off] = 3
+                idx = idx[flat[idx] != 0]
                 changed = True
         if not changed:
             break
@@ -245,7 +256,7 @@ def measure_defects(
     params: MeasureParams | None = None,
 ) -> list[dict[str, Any]]:
     """Measure each connected defect of a mask (see :func:`measure_and_clean`)."""
-    return measure_and_clean(mask, image=image, prob=prob, spall_mask=spall_mask, params=params)[0]
+    return _measure(mask, image, prob, spall_mask, params, want_clean=False)[0]
 
 
 def measure_and_clean(
@@ -284,47 +295,203 @@ def measure_and_clean(
     clean : ndarray, shape (H, W), bool
         The mask without the components too small to report.
     """
+    rows, clean = _measure(mask, image, prob, spall_mask, params, want_clean=True)
+    assert clean is not None
+    return rows, clean
+
+
+def _component_stats(labels, n, xs, ys):
+    """Per-label area, bounding box and centroid from the foreground pixels (raster order).
+
+    The same values as ``cv2.connectedComponentsWithStats`` (sums of integer
+    coordinates divided by the area), without its full-image statistics pass.
+
+    Returns
+    -------
+    stats : ndarray, shape (n, 5), int64
+        x, y, width, height, area (row 0, the background, is not filled in).
+    centroids : ndarray, shape (n, 2), float64
+    lab : ndarray
+        Label of each foreground pixel.
+    """
+    w = labels.shape[1]
+    lab = labels.reshape(-1)[ys * w + xs]
+    area = np.bincount(lab, minlength=n)
+    stats = np.zeros((n, 5), np.int64)
+    centroids = np.zeros((n, 2))
+    order = np.argsort(lab, kind="stable")
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(area, out=start[1:])
+    first = start[1:n]  # components 1..n-1 are nonempty
+    xo, yo = xs[order], ys[order]
+    x_min = np.minimum.reduceat(xo, first)
+    x_max = np.maximum.reduceat(xo, first)
+    y_min, y_max = yo[first], yo[start[2:] - 1]  # raster order: first and last rows
+    stats[1:, 0] = x_min
+    stats[1:, 1] = y_min
+    stats[1:, 2] = x_max - x_min + 1
+    stats[1:, 3] = y_max - y_min + 1
+    stats[:, 4] = area
+    sx = np.bincount(lab, weights=xs, minlength=n)
+    sy = np.bincount(lab, weights=ys, minlength=n)
+    centroids[1:, 0] = sx[1:] / area[1:]
+    centroids[1:, 1] = sy[1:] / area[1:]
+    return stats, centroids, lab
+
+
+def _central_moments(lab, n, xs, ys, stats):
+    """m00, mu20, mu11, mu02 of each component, as ``cv2.moments(comp, binaryImage=True)``
+    gives them for the component cropped with a one-pixel frame (see :func:`_measure`).
+
+    The raw moments are sums of integer coordinates, exact in float64 as in OpenCV
+    while below 2**53 (``exact``: components beyond that, tens of megapixels, are left
+    to ``cv2.moments``); the central ones follow OpenCV's ``completeMomentState``
+    operation by operation.
+    """
+    x0 = np.maximum(stats[:, 0] - 1, 0)
+    y0 = np.maximum(stats[:, 1] - 1, 0)
+    x = (xs - x0[lab]).astype(np.float64)
+    y = (ys - y0[lab]).astype(np.float64)
+    m00 = np.bincount(lab, minlength=n).astype(np.float64)
+    m10 = np.bincount(lab, weights=x, minlength=n)
+    m01 = np.bincount(lab, weights=y, minlength=n)
+    m20 = np.bincount(lab, weights=x * x, minlength=n)
+    m11 = np.bincount(lab, weights=x * y, minlength=n)
+    m02 = np.bincount(lab, weights=y * y, minlength=n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_m00 = 1.0 / m00
+        cx = m10 * inv_m00
+        cy = m01 * inv_m00
+        mu20 = m20 - m10 * cx
+        mu11 = m11 - m10 * cy
+        mu02 = m02 - m01 * cy
+    exact = np.maximum(m20, m02) < 2.0**53  # (and |m11| <= max(m20, m02))
+    return m00, mu20, mu11, mu02, exact
+
+
+def _skeleton_by_label(m, labels, n, xs, ys):
+    """Zhang-Suen skeleton of every component at once, grouped by label.
+
+    Thinning is local (3 x 3) and 8-connected components never touch, so thinning the
+    whole mask gives each component exactly the skeleton it gets on its own.
+
+    Returns
+    -------
+    sk_x, sk_y : ndarray
+        Skeleton pixels sorted by label, raster order within a label.
+    sk_start : ndarray, shape (n + 1,)
+        Component ``k`` owns ``sk_x[sk_start[k]:sk_start[k + 1]]``.
+    n_edge, n_diag : ndarray, shape (n,)
+        Per component, the counts of :func:`skeleton_length`: 4-neighbour steps and
+        diagonal steps not already joined by an edge path.
+    """
+    img, idx, row = _thin(m, xs, ys)
+    flat = img.reshape(-1)
+    w = m.shape[1]
+    y, x = np.divmod(idx, row)
+    y -= 1
+    x -= 1
+    lab = labels.reshape(-1)[y * w + x]
+    right = flat[idx + 1]
+    down = flat[idx + row]
+    left = flat[idx - 1]
+    edge = right + down
+    # diagonal down-right, redundant when the pixel below or to the right is set
+    d1 = flat[idx + row + 1] & ~(down | right)
+    # diagonal down-left, redundant when the pixel below or to the left is set
+    d2 = flat[idx + row - 1] & ~(down | left)
+    n_edge = np.bincount(lab, weights=edge, minlength=n).astype(np.int64)
+    n_diag = np.bincount(lab, weights=d1 + d2, minlength=n).astype(np.int64)
+    count = np.bincount(lab, minlength=n)
+    order = np.argsort(lab, kind="stable")
+    sk_start = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=sk_start[1:])
+    return x[order], y[order], sk_start, n_edge, n_diag
+
+
+def _measure(mask, image, prob, spall_mask, params, *, want_clean):
     p = params or MeasureParams()
-    m = (np.asarray(mask) != 0).astype(np.uint8)
+    m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask must be 2-D, got shape {m.shape}")
+    # 0/1 bytes: a bool mask as it is, anything else compared with 0
+    m = np.ascontiguousarray(m).view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8)
     if prob is not None and prob.shape != m.shape:
         raise ValueError(f"prob shape {prob.shape} differs from mask shape {m.shape}")
     if spall_mask is not None and spall_mask.shape != m.shape:
         raise ValueError(f"spall_mask shape {spall_mask.shape} differs from mask {m.shape}")
-    if not m.any():
-        return [], m.astype(bool)
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
-    small = stats[:, cv2.CC_STAT_AREA] < p.min_area_px
+    xs, ys = _foreground_xy(m)
+    if not xs.size:
+        return [], (m.astype(bool) if want_clean else None)
+    # The labels (and so the defect order) of connectedComponentsWithStats, whose
+    # statistics are computed here from the foreground pixels alone.
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    stats, centroids, lab = _component_stats(labels, n, xs, ys)
+    m00, mu20, mu11, mu02, exact = (v.tolist() for v in _central_moments(lab, n, xs, ys, stats))
+    sk_x, sk_y, sk_start, n_edge, n_diag = _skeleton_by_label(m, labels, n, xs, ys)
+    small = stats[:, 4] < p.min_area_px
     small[0] = False
-    rows: list[dict[str, Any]] = []
-    for k in range(1, n):
-        x, y, w, h, area = (int(v) for v in stats[k])
-        if area < p.min_area_px:
-            continue
+    # No spall pixel at all (the flagger is off by default): every fraction is 0.
+    with_spall = spall_mask is not None and bool(np.any(spall_mask))
+    sqrt2 = math.sqrt(2.0)
+    hm, wm = m.shape
+    # Each component is measured on its bounding box grown by one pixel (within the
+    # photo) and framed by one background pixel (see below); ``loc``: index of each
+    # skeleton pixel in its component's framed box.
+    cx0 = np.maximum(stats[:, 0] - 1, 0)
+    cy0 = np.maximum(stats[:, 1] - 1, 0)
+    cw = np.minimum(stats[:, 0] + stats[:, 2] + 1, wm) - cx0
+    sk_lab = np.repeat(np.arange(n), np.diff(sk_start))
+    loc = (sk_y - cy0[sk_lab] + 1) * (cw[sk_lab] + 2) + (sk_x - cx0[sk_lab] + 1)
+    d_skel = np.zeros(sk_x.size, np.float32)  # distance to background on the skeleton
+    stats_l, cent_l = stats.tolist(), centroids.tolist()
+    sk_start_l, n_edge_l, n_diag_l = sk_start.tolist(), n_edge.tolist(), n_diag.tolist()
+    measured = []
+    for k in (np.flatnonzero(~small[1:]) + 1).tolist():
+        x, y, w, h, area = stats_l[k]
         x0, y0 = max(x - 1, 0), max(y - 1, 0)
-        x1, y1 = min(x + w + 1, m.shape[1]), min(y + h + 1, m.shape[0])
-        comp = (labels[y0:y1, x0:x1] == k).astype(np.uint8)
-        # Distance to the nearest background pixel, measured with the crop padded by
-        # background so that components touching the border are not widened.
-        padded = cv2.copyMakeBorder(comp, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-        dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-        skel = skeletonize(comp)
-        if not skel.any():
+        x1, y1 = min(x + w + 1, wm), min(y + h + 1, hm)
+        # The component on a one-pixel background frame: the distance to the nearest
+        # background pixel is then measured so that components touching the border
+        # are not widened.
+        padded = np.zeros((y1 - y0 + 2, x1 - x0 + 2), np.uint8)
+        comp = padded[1:-1, 1:-1]
+        np.equal(labels[y0:y1, x0:x1], k, out=comp.view(bool))
+        dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        s0, s1 = sk_start_l[k], sk_start_l[k + 1]
+        if s1 > s0:
+            np.take(dist.reshape(-1), loc[s0:s1], out=d_skel[s0:s1], mode="clip")
+            if s1 - s0 <= 1:
+                length = max(float(s1 - s0), 1.0)
+            else:
+                length = max(n_edge_l[k] + sqrt2 * n_diag_l[k], 1.0)
+            widths = None
+        else:
+            # Zhang-Suen removes some tiny blobs entirely (a 2 x 2 square): the pixels
+            # farthest from the background stand in for the skeleton.
+            dist = dist[1:-1, 1:-1]
             skel = dist == dist.max()
-        d_skel = dist[skel]
-        widths = np.maximum(2.0 * d_skel - 1.0, 1.0)
-        length = max(skeleton_length(skel), 1.0)
-        orientation = _orientation_deg(cv2.moments(comp, binaryImage=True))
+            widths = np.maximum(2.0 * dist[skel] - 1.0, 1.0)
+            length = max(skeleton_length(skel), 1.0)
+        if exact[k]:
+            mom = {"m00": m00[k], "mu20": mu20[k], "mu11": mu11[k], "mu02": mu02[k]}
+        else:
+            mom = cv2.moments(comp, binaryImage=True)
+        orientation = _orientation_deg(mom)
         contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        contour = max(contours, key=len)
-        poly = _simplify(contour, p.max_contour_points) + np.array([x0, y0])
+        poly = _simplify(max(contours, key=len), p.max_contour_points)
+        poly += (x0, y0)
         score = cv2.mean(prob[y0:y1, x0:x1], comp)[0] if prob is not None else 1.0
         spall_frac = (
-            cv2.mean((spall_mask[y0:y1, x0:x1] != 0).view(np.uint8), comp)[0]
-            if spall_mask is not None
-            else 0.0
+            cv2.mean((spall_mask[y0:y1, x0:x1] != 0).view(np.uint8), comp)[0] if with_spall else 0.0
         )
+        measured.append((k, area, length, orientation, poly.tolist(), score, spall_frac, widths))
+    # Crack width 2 d - 1 (at least 1) on every skeleton pixel at once.
+    all_widths = np.maximum(2.0 * d_skel - 1.0, 1.0)
+    rows: list[dict[str, Any]] = []
+    for k, area, length, orientation, poly, score, spall_frac, widths in measured:
+        if widths is None:
+            widths = all_widths[sk_start_l[k] : sk_start_l[k + 1]]
         mean_w = float(widths.sum() / widths.size)
         if spall_frac >= p.spall_min_fraction:
             kind = "spall"
@@ -332,6 +499,7 @@ def measure_and_clean(
             kind = "crack"
         else:
             kind = "other"
+        x, y, w, h, _ = stats_l[k]
         rows.append(
             {
                 "image": image,
@@ -347,12 +515,13 @@ def measure_and_clean(
                 "bbox_y_px": y,
                 "bbox_w_px": w,
                 "bbox_h_px": h,
-                "centroid_x_px": round(float(centroids[k][0]), 2),
-                "centroid_y_px": round(float(centroids[k][1]), 2),
-                "contour_xy_px": poly.astype(int).tolist(),
+                "centroid_x_px": round(cent_l[k][0], 2),
+                "centroid_y_px": round(cent_l[k][1], 2),
+                "contour_xy_px": poly,
             }
         )
-    return rows, _drop_labels(m.astype(bool), labels, stats, small)
+    clean = _drop_labels(m.astype(bool), labels, stats, small) if want_clean else None
+    return rows, clean
 
 
 def _orientation_deg(mom: dict[str, float]) -> float:

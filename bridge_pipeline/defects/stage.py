@@ -123,8 +123,12 @@ class DefectRunSummary:
 
 def write_mask_png(path: str | Path, mask: np.ndarray) -> Path:
     """Write a mask as a lossless 8-bit PNG (0 background, 255 defect), atomically."""
-    m = np.where(np.asarray(mask) != 0, 255, 0).astype(np.uint8)
-    return write_image_atomic(path, m, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    return _write_png_0_255(path, (np.asarray(mask) != 0).view(np.uint8) * np.uint8(255))
+
+
+def _write_png_0_255(path: str | Path, mask: np.ndarray) -> Path:
+    """:func:`write_mask_png` of a mask that is already uint8 0 / 255."""
+    return write_image_atomic(path, mask, [cv2.IMWRITE_PNG_COMPRESSION, 3])
 
 
 def draw_overlay(image: np.ndarray, detection: Detection) -> np.ndarray:
@@ -134,7 +138,11 @@ def draw_overlay(image: np.ndarray, detection: Detection) -> np.ndarray:
     -------
     ndarray, shape (H, W, 3), uint8
     """
-    out = to_bgr8(image).copy()
+    return _draw_overlay(to_bgr8(image).copy(), detection)
+
+
+def _draw_overlay(out: np.ndarray, detection: Detection) -> np.ndarray:
+    """:func:`draw_overlay` onto ``out`` (8-bit BGR), in place."""
     thickness = max(1, round(min(out.shape[:2]) / 600))
     for row in detection.defects:
         pts = np.asarray(row["contour_xy_px"], np.int32).reshape(-1, 1, 2)
@@ -187,9 +195,13 @@ def _detect_one(
     """Detect in one photo and write its mask (and overlay); return its table rows."""
     image = read_image(path)
     det = detect_defects(image, config, name=name, model=model)
-    write_mask_png(Path(tmp) / "masks" / f"{name}.png", det.mask)
+    _write_png_0_255(Path(tmp) / "masks" / f"{name}.png", det.mask)  # (0 / 255 already)
     if write_overlays:
-        _write_jpeg(Path(tmp) / "overlays" / f"{name}.jpg", draw_overlay(image, det))
+        bgr = to_bgr8(image)
+        # The photo was read here and is not used again: draw on it (or on to_bgr8's
+        # conversion of it) instead of on a copy.
+        overlay = _draw_overlay(bgr if bgr.flags.writeable else bgr.copy(), det)
+        _write_jpeg(Path(tmp) / "overlays" / f"{name}.jpg", overlay)
     return name, det.defects, int(np.count_nonzero(det.mask))
 
 
