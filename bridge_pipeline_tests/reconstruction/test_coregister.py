@@ -498,15 +498,15 @@ def test_the_asset_anchors_to_the_previous_inspection(tmp_path, monkeypatch):
         return read_sparse_result(out_dir)
 
     monkeypatch.setattr(asset_module, "run_sparse", fake_run_sparse)
-    instance = DagsterInstance.ephemeral()
-    for k in (first, second):
-        register_inspection(instance, k.bridge, k.date)
-    result = materialize(
-        [asset_module.sparse_reconstruction],
-        partition_key=partition_key(second),
-        instance=instance,
-        resources={"store": StoreResource(root=str(tmp_path / "store"))},
-    )
+    with DagsterInstance.ephemeral() as instance:  # disposed: no stray temp dir
+        for k in (first, second):
+            register_inspection(instance, k.bridge, k.date)
+        result = materialize(
+            [asset_module.sparse_reconstruction],
+            partition_key=partition_key(second),
+            instance=instance,
+            resources={"store": StoreResource(root=str(tmp_path / "store"))},
+        )
     assert result.success
     assert seen["config"].coregister
     meta = result.asset_materializations_for_node("sparse_reconstruction")[0].metadata
