@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 import datetime as dt
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 from bridge_pipeline.core.ids import InvalidIdError, validate_bridge_id, validate_inspection_date
@@ -35,6 +36,19 @@ class Scope:
     start: str | None = None
     end: str | None = None
     bridges: frozenset[str] | None = None
+
+    @classmethod
+    def checked(cls, start: str | None, end: str | None, bridges: Iterable[str] = ()) -> Scope:
+        """A scope from user input, validated (ids, dates; a range end may lie ahead)."""
+        bridges = frozenset(bridges)
+        for b in bridges:
+            validate_bridge_id(b)
+        for d in (start, end):
+            if d:
+                validate_inspection_date(d, today=dt.date.max - dt.timedelta(days=2))
+        if start and end and start > end:
+            raise InvalidIdError(f"the scope starts on {start}, after it ends ({end})")
+        return cls(start, end, bridges or None)
 
     def __contains__(self, key: InspectionKey) -> bool:
         if self.bridges is not None and key.bridge not in self.bridges:
@@ -79,6 +93,9 @@ def landing_inspections(landing: Path, scope: Scope) -> list[InspectionKey]:
 
 def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
     """What a backfill over ``scope`` would run, without running anything."""
+    from dagster import AssetKey
+
+    from bridge_pipeline.orchestration.assets.flight_images import STAGE as ROOT
     from bridge_pipeline.orchestration.jobs import inspection_targets, previous_inspection_deps
     from bridge_pipeline.orchestration.staleness import partition_inspection, scan_stale
 
@@ -86,10 +103,6 @@ def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
     targets = inspection_targets(graph)
     scan = scan_stale(instance, graph, targets=targets, previous_deps=previous_inspection_deps())
     ingested = set()
-    from dagster import AssetKey
-
-    from bridge_pipeline.orchestration.assets.flight_images import STAGE as ROOT
-
     for p in instance.get_materialized_partitions(AssetKey(ROOT)):
         key = partition_inspection(p)
         if key is not None:
@@ -168,7 +181,7 @@ def run_backfill(
 
 def _date(value: str) -> str:
     try:
-        return validate_inspection_date(value, today=dt.date.max - dt.timedelta(days=2))
+        return Scope.checked(value, None).start or value
     except InvalidIdError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -180,11 +193,7 @@ def _scope(args: argparse.Namespace) -> Scope:
             line = line.split("#", 1)[0].strip()
             if line:
                 bridges.add(line)
-    for b in bridges:
-        validate_bridge_id(b)
-    if args.start and args.end and args.start > args.end:
-        raise InvalidIdError(f"--from {args.start} is after --to {args.end}")
-    return Scope(args.start, args.end, frozenset(bridges) if bridges else None)
+    return Scope.checked(args.start, args.end, bridges)
 
 
 def _setup(args: argparse.Namespace):

@@ -8,7 +8,6 @@ op's log shows progress. Launch it again to resume.
 from dagster import Config, Failure, OpExecutionContext, job, op
 from pydantic import Field
 
-from bridge_pipeline.core.ids import validate_bridge_id, validate_inspection_date
 from bridge_pipeline.orchestration.backfill import BackfillPlan, Scope, plan_backfill, run_backfill
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 
@@ -29,16 +28,9 @@ def backfill_inspections(
     landing: LandingZone,
     store: StoreResource,
 ) -> dict:
-    import datetime as dt
-
     from bridge_pipeline.definitions import build_definitions
 
-    for b in config.bridges:
-        validate_bridge_id(b)
-    for d in (config.start, config.end):
-        if d:
-            validate_inspection_date(d, today=dt.date.max - dt.timedelta(days=2))
-    scope = Scope(config.start, config.end, frozenset(config.bridges) or None)
+    scope = Scope.checked(config.start, config.end, config.bridges)
     defs = build_definitions({"landing": landing, "store": store})
     plan = plan_backfill(context.instance, defs, landing.path(), scope)
     context.log.info(
