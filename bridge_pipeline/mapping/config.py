@@ -14,7 +14,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "MAPPING_METHODS", "MAPPING_PRESETS", "MappingConfig"]
 
 # Bump when a change of code (not of parameters) changes the mapped defects.
-CODE_VERSION = "mapping-1"
+CODE_VERSION = "mapping-2"
 
 MAPPING_METHODS = ("zbuffer", "nearest")
 
@@ -37,10 +37,13 @@ class MappingConfig(HashedConfig):
         Side of a visibility cell (px of the photo). 0 chooses it from the cloud's spacing
         as seen in the photo (about two points per cell).
     occlusion_cells : int
-        Side of the min filter over the cell depths (cells, odd).
+        Widest hole in a near surface's cloud that hidden points cannot show through
+        (cells, odd); half of it is the farthest a point hides what lies behind it (each
+        point hides out to 1.5 point spacings at its own depth, at least one cell, at
+        most this; :func:`~bridge_pipeline.mapping.project.hidden_cells`).
     depth_tolerance_rel, depth_tolerance_m : float
-        A point is on the front surface when its depth is within ``rel * depth + m`` of
-        the filtered front depth of its cell.
+        A point is hidden by a nearer one when it is deeper by more than ``rel * depth +
+        m``.
     plane_margin_px : int
         Cells within this margin around a defect's box supply the points of its plane.
     min_plane_points : int

@@ -31,6 +31,7 @@ from bridge_pipeline.mapping.project import (
     fit_plane,
     front_buffer,
     lift_pixels,
+    point_spacing,
     project_cloud,
 )
 from bridge_pipeline.mapping.skeleton import (
@@ -50,18 +51,26 @@ class Cloud:
     """The inspection's cloud in the local frame, with its element index per point.
 
     ``element_index`` is -1 for points on no element (or all -1 without element labels).
-    ``chunks`` is set by :meth:`chunked` (points sorted by cube, for frustum culling).
+    ``chunks`` is set by :meth:`chunked` (points sorted by cube, for frustum culling), and
+    so is ``spacing_m`` (:func:`~bridge_pipeline.mapping.project.point_spacing`, measured
+    once instead of per photo).
     """
 
     xyz: np.ndarray
     element_index: np.ndarray
     chunks: Chunks | None = None
+    spacing_m: float | None = None
 
     def chunked(self, size_m: float = 2.0) -> Cloud:
         """The same cloud sorted by cubes of ``size_m`` (photos then project only the cubes
-        they can see)."""
+        they can see), with its point spacing."""
         order, chunks = chunk_order(self.xyz, size_m)
-        return Cloud(np.ascontiguousarray(self.xyz[order]), self.element_index[order], chunks)
+        return Cloud(
+            np.ascontiguousarray(self.xyz[order]),
+            self.element_index[order],
+            chunks,
+            point_spacing(self.xyz),
+        )
 
     def __post_init__(self) -> None:
         if self.xyz.ndim != 2 or self.xyz.shape[1] != 3:
@@ -307,6 +316,10 @@ def observe_image(
             occlusion_cells=cfg.occlusion_cells,
             depth_tolerance_rel=cfg.depth_tolerance_rel,
             depth_tolerance_m=cfg.depth_tolerance_m,
+            point_spacing_m=(
+                cloud.spacing_m if cloud.spacing_m is not None else point_spacing(cloud.xyz)
+            ),
+            max_incidence_deg=cfg.max_incidence_deg,
         )
     elif len(idx):
         tree = cKDTree(uv)

@@ -9,10 +9,12 @@ integer + 0.5 as in COLMAP.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
 import pycolmap
+from scipy.spatial import cKDTree
 
 __all__ = [
     "CameraView",
@@ -22,10 +24,17 @@ __all__ = [
     "chunk_order",
     "fit_plane",
     "front_buffer",
+    "hidden_cells",
     "lift_pixels",
+    "point_spacing",
     "project_cloud",
     "views_from_reconstruction",
 ]
+
+
+# How far a point's surface reaches around it in a photo, in point spacings: in points
+# scattered at random, a disc of 1.5 spacings' radius is empty with probability 0.1 %.
+REACH_SPACINGS = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,6 +224,91 @@ def auto_cell_px(n_points: int, width: int, height: int, points_per_cell: float 
     return int(np.clip(np.ceil(np.sqrt(points_per_cell * width * height / n_points)), 1, 64))
 
 
+def point_spacing(xyz: np.ndarray, *, sample: int = 20_000, seed: int = 0) -> float:
+    """Typical distance between neighbouring points of a cloud (m), ``1 / sqrt(density)``.
+
+    The density comes from the median nearest-neighbour distance ``d`` of a sample of the
+    points, as for points scattered at random on a surface (``d = sqrt(ln 2 / (pi *
+    density))``). 0 for fewer than two points.
+    """
+    p = np.asarray(xyz, float)
+    if len(p) < 2:
+        return 0.0
+    pick = np.random.default_rng(seed).choice(len(p), min(len(p), sample), replace=False)
+    d, _ = cKDTree(p).query(p[pick], k=2)
+    return float(np.median(d[:, 1]) * math.sqrt(math.pi / math.log(2.0)))
+
+
+def _shifted(padded: np.ndarray, pad: int, dy: int, dx: int, shape: tuple[int, int]) -> np.ndarray:
+    h, w = shape
+    return padded[pad + dy : pad + dy + h, pad + dx : pad + dx + w]
+
+
+_FAR = np.float32(3.0e38)  # "no point" for cv2 (inf does not survive its filters everywhere)
+
+
+def hidden_cells(
+    depth: np.ndarray,
+    reach_cells: np.ndarray | int,
+    *,
+    occlusion_cells: int = 5,
+    depth_tolerance_rel: float = 0.02,
+    depth_tolerance_m: float = 0.03,
+    slope_per_cell: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """Cells of a z-buffer whose nearest point lies behind a nearer surface (bool, same
+    shape as ``depth``; ``inf`` = empty cell).
+
+    A cell is behind a nearer point when it is deeper by more than ``rel * depth + m``.
+    Two tests, each out to ``occlusion_cells // 2`` cells:
+
+    1. Each point stands for the surface around it, out to ``reach_cells`` (its own, per
+       cell: about one and a half point spacings at its depth, so near points reach far
+       and far points little); a cell within the reach of a nearer point is hidden. This
+       fills the gaps between the points of a near surface, which at a close view are
+       several cells apart, and it keeps a far surface visible up to a cell or two from
+       a near one's silhouette, and a far surface seen obliquely from hiding itself
+       (over a cell or two its depth changes less than the tolerance).
+    2. A hole in the near surface's cloud (plain concrete often has none) wider than its
+       points reach: the surface of test 1 lies on *both* sides of the cell along one of
+       four lines (across, down, the two diagonals). A far surface beside a near one's
+       silhouette has it on one side only, and so has a plane seen obliquely (``1 /
+       depth`` is linear along a line across a plane). Here ``k`` cells along the line,
+       the tolerance grows by ``k * slope_per_cell``: how much deeper a surface inclined
+       to the rays as steeply as the mapping accepts gets over ``k`` cells, so that the
+       two sides of a concave corner between two such surfaces do not hide it.
+    """
+    z = np.asarray(depth, np.float32)
+    shape = z.shape
+    reach_max = occlusion_cells // 2
+    if reach_max < 1:
+        return np.zeros(shape, bool)
+    finite = np.isfinite(z)
+    zf = np.where(finite, z, _FAR)
+    slope = np.broadcast_to(np.asarray(slope_per_cell, np.float32), shape)
+    reach = np.clip(np.broadcast_to(np.asarray(reach_cells), shape), 1, reach_max)
+
+    def behind(z_other: np.ndarray, slope_cells: int = 0) -> np.ndarray:
+        tol = depth_tolerance_m + slope_cells * slope
+        return finite & (z > z_other * (1.0 + depth_tolerance_rel) + tol)
+
+    front = zf.copy()
+    for r in range(1, reach_max + 1):
+        zr = np.where(reach >= r, zf, _FAR)
+        kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+        np.minimum(front, cv2.erode(zr, kernel, borderType=cv2.BORDER_REPLICATE), out=front)
+    hidden = behind(front)
+    padded = np.pad(front, reach_max, constant_values=_FAR)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        ahead = np.zeros(shape, bool)
+        back = np.zeros(shape, bool)
+        for k in range(1, reach_max + 1):
+            ahead |= behind(_shifted(padded, reach_max, k * dy, k * dx, shape), k)
+            back |= behind(_shifted(padded, reach_max, -k * dy, -k * dx, shape), k)
+        hidden |= ahead & back
+    return hidden
+
+
 def front_buffer(
     view: CameraView,
     index: np.ndarray,
@@ -225,12 +319,16 @@ def front_buffer(
     occlusion_cells: int = 5,
     depth_tolerance_rel: float = 0.02,
     depth_tolerance_m: float = 0.03,
+    point_spacing_m: float | None = None,
+    max_incidence_deg: float | None = None,
 ) -> FrontBuffer:
-    """Z-buffer the projected points; drop cells whose nearest point is seen through a hole.
+    """Z-buffer the projected points; drop cells whose nearest point lies behind a nearer
+    surface (:func:`hidden_cells`).
 
-    The front depth of each cell is the minimum over a square of ``occlusion_cells`` cells
-    (a min filter), so a gap in the near surface that is smaller than the filter does not
-    let the far surface behind it through.
+    ``point_spacing_m`` (:func:`point_spacing` of the cloud) sets how far each point's
+    surface reaches in the photo: 1.5 spacings at its depth. Without it every point
+    reaches ``occlusion_cells // 2`` cells. ``max_incidence_deg`` (the steepest incidence
+    mapped) sets the slope allowance of the hole test (``slope_per_cell``).
     """
     cell = cell_px or auto_cell_px(len(index), view.width, view.height)
     gw, gh = -(-view.width // cell), -(-view.height // cell)
@@ -240,14 +338,25 @@ def front_buffer(
     winner = np.full(gw * gh, -1, np.int64)
     is_min = depth_m <= zbuf[flat]
     winner[flat[is_min]] = index[is_min]
-    zimg = zbuf.reshape(gh, gw).astype(np.float32)
-    if occlusion_cells > 1:
-        kernel = np.ones((occlusion_cells, occlusion_cells), np.uint8)
-        finite = np.where(np.isfinite(zimg), zimg, np.float32(3.0e38))
-        zmin = cv2.erode(finite, kernel, borderType=cv2.BORDER_REPLICATE)
+    zimg = zbuf.reshape(gh, gw)
+    if point_spacing_m is None:
+        reach: np.ndarray | int = occlusion_cells // 2
     else:
-        zmin = zimg
-    hidden = zimg > zmin * (1.0 + depth_tolerance_rel) + depth_tolerance_m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = REACH_SPACINGS * point_spacing_m * view.focal_px / (zimg * cell)
+        reach = np.ceil(np.nan_to_num(r, nan=1.0, posinf=1.0)).astype(np.int64)
+    slope: np.ndarray | float = 0.0
+    if max_incidence_deg is not None:
+        tan = math.tan(math.radians(min(max_incidence_deg, 89.0)))
+        slope = np.where(np.isfinite(zimg), zimg * tan * cell / view.focal_px, 0.0)
+    hidden = hidden_cells(
+        zimg,
+        reach,
+        occlusion_cells=occlusion_cells,
+        depth_tolerance_rel=depth_tolerance_rel,
+        depth_tolerance_m=depth_tolerance_m,
+        slope_per_cell=slope,
+    )
     win = winner.reshape(gh, gw)
     win[hidden] = -1
     zimg = np.where(win >= 0, zimg, np.inf)

@@ -213,3 +213,46 @@ def test_cv2_is_used_for_masks_only_as_uint8():
     b, _ = observe_image(view, mask > 0, rows, Cloud(xyz, lab))
     assert len(a) == len(b) == 1 and abs(a[0].length_m - b[0].length_m) < 1e-9
     assert cv2.countNonZero(mask) > 0
+
+
+def test_oblique_far_wall_beside_a_near_panel_keeps_its_front_points():
+    # A wall seen at about 70 degrees from 6-9 m, a near panel beside the crack. Under a
+    # fixed 9 x 9-cell min filter the wall's depth changes by more than the tolerance, so
+    # it hides itself, and the panel hides a band of it 4 cells wide: the crack finds no
+    # surface under it. Each point now hides only what lies within its own reach (1.5
+    # point spacings at its depth), and the hole test sees the wall on one side only.
+    rng = np.random.default_rng(6)
+    wall, lab_wall = _wall(3.0, (-2, 12), (0, 3), 0.02, 1, rng=rng)
+    panel, lab_panel = _wall(1.0, (0.3, 1.0), (0.8, 2.0), 0.02, 0, rng=rng)
+    cloud = Cloud(np.concatenate([wall, panel]), np.concatenate([lab_wall, lab_panel]))
+    view = _view("oblique", (0.0, 0.0, 1.4), (6.0, 3.0, 1.4))
+    p0, p1 = np.array([6.0, 3.0, 1.30]), np.array([6.4, 3.0, 1.50])
+    mask = _crack_mask(view, p0, p1, 0.01)
+    rows = _rows(mask, "oblique")
+    assert len(rows) == 1
+    obs, counts = observe_image(view, mask, rows, cloud, MappingConfig())
+    assert counts["mapped"] == 1, counts
+    o = obs[0]
+    assert o.element_index == 1
+    assert np.linalg.norm(o.centroid - (p0 + p1) / 2) < 0.03
+    assert abs(o.length_m - np.linalg.norm(p1 - p0)) / np.linalg.norm(p1 - p0) < 0.1
+
+
+def test_hidden_cells_fills_a_hole_but_not_a_silhouette_or_a_slope():
+    from bridge_pipeline.mapping.project import hidden_cells
+
+    far = np.full((40, 40), 10.0)
+    # A plane seen obliquely: 1 / depth linear across the image, 8 m to 12 m.
+    slope = 1.0 / np.linspace(1 / 8.0, 1 / 12.0, 40)[None, :].repeat(40, axis=0)
+    assert not hidden_cells(slope, 1, occlusion_cells=9).any()
+    # A near surface (3 m) on the left half: the far surface beside it stays visible
+    # beyond the near points' reach (2 cells here), the near one too.
+    z = far.copy()
+    z[:, :20] = 3.0
+    h = hidden_cells(z, np.where(z < 5, 2, 1), occlusion_cells=9)
+    assert h[:, 20:22].all() and not h[:, 22:].any() and not h[:, :20].any()
+    # A hole of 6 x 6 cells in a near surface whose points reach 1 cell: the far points
+    # seen through it are hidden (both sides of every one of them are near).
+    z = np.full((40, 40), 3.0)
+    z[17:23, 17:23] = 10.0
+    assert hidden_cells(z, 1, occlusion_cells=9)[17:23, 17:23].all()
