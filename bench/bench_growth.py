@@ -44,6 +44,7 @@ import pyarrow.parquet as pq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
+from bench_mapping import truth_defect_stage  # noqa: E402
 from growth_truth import (  # noqa: E402
     camera_projector,
     densify,
@@ -88,7 +89,7 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
             continue
         resid.append(row["residual_px_median"])
         comp = cv2.imread(str(out_dir / "compared" / f"{stem}.png"), 0) > 0
-        det = cv2.imread(str(out_dir / "masks" / f"{stem}.png"), 0) > 0
+        det = cv2.imread(str(out_dir / "masks" / f"{stem}.png"), 0) == 255  # crack growth
         cur_def = cv2.imread(str(cur_defects / "masks" / f"{stem}.png"), 0) > 0
         gt_in = gt & comp
         tot["gt"] += int(gt_in.sum())
@@ -113,10 +114,22 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
             keep = comp[pc[:, 1], pc[:, 0]] & (tmask[pc[:, 1], pc[:, 0]] > 0)
             keep &= pmask[pp[:, 1], pp[:, 0]] > 0
             if keep.any():
-                hm = np.asarray(row["current_from_previous"], float).reshape(3, 3)
+                # each point under the transform its pixel was compared with
+                lab_path = out_dir / "planes" / f"{stem}.png"
+                mats = row.get("plane_matrices") or [row["current_from_previous"]]
+                k_of = np.zeros(int(keep.sum()), int)
+                if lab_path.is_file():
+                    lab = cv2.imread(str(lab_path), cv2.IMREAD_UNCHANGED)
+                    k_of = lab[pc[keep][:, 1], pc[keep][:, 0]].astype(int) - 1
                 src = uv_p[ok][keep] - 0.5  # COLMAP pixel centres to OpenCV positions
-                h = np.c_[src, np.ones(len(src))] @ hm.T
-                errs.append(np.linalg.norm(h[:, :2] / h[:, 2:] - (uv_c[ok][keep] - 0.5), axis=1))
+                dst = uv_c[ok][keep] - 0.5
+                for plane, m in enumerate(mats):
+                    sel = k_of == plane
+                    if not sel.any():
+                        continue
+                    hm = np.asarray(m, float).reshape(3, 3)
+                    h = np.c_[src[sel], np.ones(int(sel.sum()))] @ hm.T
+                    errs.append(np.linalg.norm(h[:, :2] / h[:, 2:] - dst[sel], axis=1))
     n_al = sum(r["status"] == "aligned" for r in pairs)
     e = np.concatenate(errs) if errs else np.zeros(0)
     return {
@@ -148,7 +161,9 @@ def _table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "bench_growth")
+    ap.add_argument("--bridge", default="GROWTH-BENCH", help="bridge id of the flight")
     ap.add_argument("--standoff", type=float, default=4.0, help="side-pass standoff (m)")
+    ap.add_argument("--width", type=int, default=1600, help="photo width (px); height is 3/4")
     ap.add_argument("--images", type=int, default=60, help="photos per date")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--cracks", type=int, default=40, help="cracks at the first date")
@@ -156,6 +171,12 @@ def main(argv=None) -> int:
     ap.add_argument("--tol", type=int, default=3, help="scoring tolerance (px)")
     ap.add_argument("--models", default="homography,affine")
     ap.add_argument("--responses", default="mask")
+    ap.add_argument("--planes", default="4", help="max_planes values to compare, e.g. 1,4")
+    ap.add_argument(
+        "--masks", default="detector",
+        help="defect masks differenced: detector (the defect stage), truth (the truth masks: "
+        "the growth stage's own figures), or both",
+    )  # fmt: skip
     ap.add_argument("--sparse", action="store_true", help="also rows with real SfM poses")
     args = ap.parse_args(argv)
 
@@ -165,17 +186,21 @@ def main(argv=None) -> int:
 
     work = args.work
     t0 = time.perf_counter()
-    cfg = sample_config(bridge_id="GROWTH-BENCH", seed=args.seed, n_images=args.images,
+    cfg = sample_config(bridge_id=args.bridge, seed=args.seed, n_images=args.images,
+                        width_px=args.width, height_px=args.width * 3 // 4,
                         standoff_m=args.standoff, cracks=args.cracks,
                         new_cracks_per_date=args.new_cracks)  # fmt: skip
     ups = generate(cfg, work / "landing", workers=2)
     print(f"... flight ready ({time.perf_counter() - t0:.0f} s): {ups}", flush=True)
     prev_up, cur_up = ups[0], ups[1]
     stages = {}
+    mask_sets = ["detector", "truth"] if args.masks == "both" else args.masks.split(",")
     for up in ups:
         d = work / "stages" / up.name
-        if not (d / "defects" / "summary.json").is_file():
+        if "detector" in mask_sets and not (d / "defects" / "summary.json").is_file():
             process_images(sorted(up.glob("*.JPG")), d / "defects", workers=2)
+        if "truth" in mask_sets:
+            truth_defect_stage(up, d / "defects_truth")
         if not (d / "truth_sparse" / "georeference.json").is_file():
             shift = (3.0, -2.0, 1.0) if up == prev_up else (0.0, 0.0, 0.0)
             truth_sparse_stage(up, d / "truth_sparse", origin_shift_m=shift)
@@ -188,24 +213,29 @@ def main(argv=None) -> int:
     for poses, sub in pose_sets:
         if sub is None:
             continue
-        for response in args.responses.split(","):
-            for model in args.models.split(","):
-                gc = GrowthConfig(alignment_model=model, response=response,
-                                  threshold={"mask": 0.5, "probability": 0.3,
-                                             "blackhat": 0.2}[response])  # fmt: skip
-                out = work / "growth" / f"{poses}-{model}-{response}"
-                t = time.perf_counter()
-                res = run_growth(cur_up, c / sub, c / "defects", prev_up, p / sub,
-                                 p / "defects", out, gc)  # fmt: skip
-                secs = time.perf_counter() - t
-                row = {"poses": poses, "model": model, "response": response}
-                row.update(score_run(out, prev_up, cur_up, c / "defects", args.tol))
-                row["s_per_pair"] = secs / max(res.n_paired, 1)
-                rows.append(row)
-                print(_table(rows[-1:]), flush=True)
+        for masks in mask_sets:
+            ddir = {"detector": "defects", "truth": "defects_truth"}[masks]
+            for response in args.responses.split(","):
+                for planes in (int(v) for v in args.planes.split(",")):
+                    for model in args.models.split(","):
+                        gc = GrowthConfig(
+                            alignment_model=model, response=response, max_planes=planes,
+                            threshold={"mask": 0.5, "probability": 0.3, "blackhat": 0.2}[response],
+                        )  # fmt: skip
+                        out = work / "growth" / f"{poses}-{masks}-{model}-{response}-p{planes}"
+                        t = time.perf_counter()
+                        res = run_growth(cur_up, c / sub, c / ddir, prev_up, p / sub,
+                                         p / ddir, out, gc)  # fmt: skip
+                        secs = time.perf_counter() - t
+                        row = {"poses": poses, "masks": masks, "model": model,
+                               "response": response, "planes": planes}  # fmt: skip
+                        row.update(score_run(out, prev_up, cur_up, c / ddir, args.tol))
+                        row["s_per_pair"] = secs / max(res.n_paired, 1)
+                        rows.append(row)
+                        print(_table(rows[-1:]), flush=True)
     print()
-    print(f"flight: standoff {args.standoff} m, {args.images} photos per date, seed "
-          f"{args.seed}; tolerance {args.tol} px")  # fmt: skip
+    print(f"flight: standoff {args.standoff} m, {args.images} photos per date of "
+          f"{args.width} px, seed {args.seed}; tolerance {args.tol} px")  # fmt: skip
     print(_table(rows))
     (work / "bench_growth.json").write_text(json.dumps(rows, indent=1))
     return 0

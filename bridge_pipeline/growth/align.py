@@ -17,7 +17,16 @@ import numpy as np
 
 from bridge_pipeline.growth.config import GrowthConfig
 
-__all__ = ["Alignment", "align_images", "sift_features", "valid_region", "warp_to_current"]
+__all__ = [
+    "Alignment",
+    "align_images",
+    "align_planes",
+    "plane_labels",
+    "sift_features",
+    "valid_region",
+    "warp_planes",
+    "warp_to_current",
+]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -162,6 +171,16 @@ def align_images(
     model = model or config.alignment_model
     if model not in ("homography", "affine"):
         raise ValueError(f"unknown alignment model {model!r}")
+    src, dst, base, failed = _matched(previous_gray, current_gray, config, model, features)
+    if failed is not None:
+        return failed
+    fit, _ = _fit(src, dst, current_gray.shape, config, model, base)
+    return fit
+
+
+def _matched(previous_gray, current_gray, config, model, features):
+    """Matched keypoint positions ``(src, dst)``, the Alignment's counts, and an
+    Alignment that says why not when there are too few matches (else None)."""
     if features is None:
         features = (sift_features(previous_gray, config), sift_features(current_gray, config))
     (xy_p, d_p), (xy_c, d_c) = features
@@ -174,9 +193,24 @@ def align_images(
     base["n_matches"] = len(idx)
     need = max(config.min_inliers, 4)
     if len(idx) < need:
-        return Alignment(False, f"too few matches ({len(idx)} < {need})", matrix=None, **base)
+        failed = Alignment(False, f"too few matches ({len(idx)} < {need})", matrix=None, **base)
+        return None, None, base, failed
     src = xy_p[idx[:, 0]].astype(np.float64)
     dst = xy_c[idx[:, 1]].astype(np.float64)
+    return src, dst, base, None
+
+
+def _fit(
+    src: np.ndarray,
+    dst: np.ndarray,
+    shape: tuple[int, int],
+    config: GrowthConfig,
+    model: str,
+    base: dict[str, Any],
+    min_support: float | None = None,
+) -> tuple[Alignment, np.ndarray]:
+    """One RANSAC fit of ``model`` to the matches; the Alignment and its inlier flags."""
+    none = np.zeros(len(src), bool)
     if model == "homography":
         matrix, inl = cv2.findHomography(
             src, dst, cv2.USAC_MAGSAC, config.ransac_px, maxIters=10000, confidence=0.9999
@@ -193,10 +227,10 @@ def align_images(
         )
         matrix = None if a is None else np.vstack([a, [0.0, 0.0, 1.0]])
     if matrix is None or inl is None or not np.isfinite(matrix).all():
-        return Alignment(False, "RANSAC found no consistent transform", matrix=None, **base)
+        return Alignment(False, "RANSAC found no consistent transform", matrix=None, **base), none
     inl = inl.ravel().astype(bool)
     res = np.linalg.norm(_transfer(matrix, src[inl]) - dst[inl], axis=1)
-    h, w = current_gray.shape
+    h, w = shape
     hull = (
         cv2.convexHull(dst[inl].astype(np.float32)).reshape(-1, 2)
         if inl.sum() >= 3
@@ -215,6 +249,7 @@ def align_images(
         **base,
     )
     reason = ""
+    min_support = config.min_support_fraction if min_support is None else min_support
     det = np.linalg.det(matrix[:2, :2] / (matrix[2, 2] if matrix[2, 2] else 1.0))
     if fit.n_inliers < config.min_inliers:
         reason = f"too few inliers ({fit.n_inliers} < {config.min_inliers})"
@@ -223,16 +258,61 @@ def align_images(
             f"residual too large ({fit.residual_px_median:.2f} px > "
             f"{config.max_residual_px} px median)"
         )
-    elif support < config.min_support_fraction:
-        reason = (
-            f"inliers cover too little of the photo ({support:.1%} < "
-            f"{config.min_support_fraction:.0%})"
-        )
+    elif support < min_support:
+        reason = f"inliers cover too little of the photo ({support:.1%} < {min_support:.0%})"
     elif not 0.1 < abs(det) < 10.0:
         reason = f"degenerate transform (scale change x{abs(det) ** 0.5:.2f})"
     if reason:
-        return dataclasses.replace(fit, ok=False, reason=reason)
-    return fit
+        return dataclasses.replace(fit, ok=False, reason=reason), inl
+    return fit, inl
+
+
+def align_planes(
+    previous_gray: np.ndarray,
+    current_gray: np.ndarray,
+    config: GrowthConfig | None = None,
+    *,
+    features: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> list[Alignment]:
+    """Fit one transform per planar face that the two photos share (sequential RANSAC).
+
+    A homography maps one plane exactly; a photo of a bridge shows several faces (a
+    girder's side and soffit, the deck, a pier). The first fit is :func:`align_images`'s;
+    each further one is fitted to the matches that no earlier transform explains (farther
+    than ``2 x ransac_px``) and kept when it passes the same checks, its inliers covering
+    at least ``min_plane_support_fraction`` of the photo. At most ``max_planes`` fits.
+
+    Returns
+    -------
+    list of Alignment
+        The first is the primary fit (``ok`` False with its reason when the photos do not
+        align: then it is the only entry); the others are all ``ok``.
+    """
+    config = config or GrowthConfig()
+    model = config.alignment_model
+    src, dst, base, failed = _matched(previous_gray, current_gray, config, model, features)
+    if failed is not None:
+        return [failed]
+    need = max(config.min_inliers, 4)
+    first, _ = _fit(src, dst, current_gray.shape, config, model, base)
+    planes = [first]
+    if not first.ok:
+        return planes
+    left = np.ones(len(src), bool)
+    while len(planes) < config.max_planes:
+        for p in planes:
+            left &= np.linalg.norm(_transfer(p.matrix, src) - dst, axis=1) > 2 * config.ransac_px
+        if left.sum() < need:
+            break
+        sub = dict(base, n_matches=int(left.sum()))
+        fit, _ = _fit(
+            src[left], dst[left], current_gray.shape, config, model, sub,
+            min_support=config.min_plane_support_fraction,
+        )  # fmt: skip
+        if not fit.ok:
+            break
+        planes.append(fit)
+    return planes
 
 
 def warp_to_current(
@@ -289,6 +369,23 @@ def _block_ncc(a: np.ndarray, b: np.ndarray, block: int) -> np.ndarray:
     return ncc
 
 
+def _covered(
+    previous_shape: tuple[int, ...], alignment: Alignment, shape: tuple[int, int], config
+) -> np.ndarray:
+    """Current-photo pixels inside the warped previous photo (with a margin of
+    ``tolerance_px + 1``) and inside the inliers' convex hull."""
+    h, w = shape
+    ones = np.full(previous_shape[:2], 255, np.uint8)
+    covered = warp_to_current(ones, alignment, (h, w), interpolation=cv2.INTER_NEAREST) > 0
+    r = config.tolerance_px + 1
+    covered = cv2.erode(covered.view(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+    if len(alignment.hull_xy_px) >= 3:
+        hull = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(hull, [np.round(alignment.hull_xy_px).astype(np.int32)], 1)
+        covered &= hull > 0
+    return covered
+
+
 def valid_region(
     previous_gray: np.ndarray,
     current_gray: np.ndarray,
@@ -310,14 +407,7 @@ def valid_region(
     h, w = current_gray.shape
     if alignment.matrix is None:
         return np.zeros((h, w), bool)
-    ones = np.full(previous_gray.shape, 255, np.uint8)
-    covered = warp_to_current(ones, alignment, (h, w), interpolation=cv2.INTER_NEAREST) > 0
-    r = config.tolerance_px + 1
-    covered = cv2.erode(covered.view(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
-    if len(alignment.hull_xy_px) >= 3:
-        hull = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(hull, [np.round(alignment.hull_xy_px).astype(np.int32)], 1)
-        covered &= hull > 0
+    covered = _covered(previous_gray.shape, alignment, (h, w), config)
     if config.ncc_block_px:
         warped = warp_to_current(previous_gray, alignment, (h, w)).astype(np.float32)
         b = config.ncc_block_px
@@ -325,3 +415,74 @@ def valid_region(
         good = np.repeat(np.repeat(ncc >= config.min_block_ncc, b, axis=0), b, axis=1)[:h, :w]
         covered &= good
     return covered
+
+
+def plane_labels(
+    previous_gray: np.ndarray,
+    current_gray: np.ndarray,
+    planes: list[Alignment],
+    config: GrowthConfig | None = None,
+) -> np.ndarray:
+    """Which transform of ``planes`` each current-photo pixel is compared under.
+
+    Per block of ``ncc_block_px``, the plane whose aligned previous photo correlates best
+    with the current photo, when that NCC reaches ``min_block_ncc``; a pixel takes its
+    block's plane where that plane's warped previous photo and inlier hull cover it
+    (as :func:`valid_region` does for one transform).
+
+    Returns
+    -------
+    ndarray, shape (H, W), int8
+        Index into ``planes``, -1 where nothing is compared.
+    """
+    config = config or GrowthConfig()
+    h, w = current_gray.shape
+    labels = np.full((h, w), -1, np.int8)
+    planes = [p for p in planes if p.matrix is not None]
+    if not planes:
+        return labels
+    if len(planes) == 1 or not config.ncc_block_px:
+        labels[valid_region(previous_gray, current_gray, planes[0], config)] = 0
+        return labels
+    b = config.ncc_block_px
+    cur = current_gray.astype(np.float32)
+    scores, covers = [], []
+    for p in planes:
+        covered = _covered(previous_gray.shape, p, (h, w), config)
+        warped = warp_to_current(previous_gray, p, (h, w)).astype(np.float32)
+        ncc = _block_ncc(cur, warped, b)
+        # a block counts for a plane only where the plane covers most of it
+        gh, gw = ncc.shape
+        pad = np.zeros((gh * b, gw * b), np.float32)
+        pad[:h, :w] = covered
+        frac = pad.reshape(gh, b, gw, b).mean(axis=(1, 3))
+        scores.append(np.where(frac >= 0.5, ncc, -np.inf))
+        covers.append(covered)
+    scores = np.stack(scores)
+    best = np.argmax(scores, axis=0)
+    ok = np.take_along_axis(scores, best[None], axis=0)[0] >= config.min_block_ncc
+    block = np.where(ok, best, -1).astype(np.int8)
+    full = np.repeat(np.repeat(block, b, axis=0), b, axis=1)[:h, :w]
+    for k, covered in enumerate(covers):
+        labels[(full == k) & covered] = k
+    return labels
+
+
+def warp_planes(
+    image: np.ndarray,
+    planes: list[Alignment],
+    labels: np.ndarray,
+    *,
+    interpolation: int = cv2.INTER_LINEAR,
+) -> np.ndarray:
+    """Warp a previous-photo array into the current photo, each pixel under its plane.
+
+    ``labels`` comes from :func:`plane_labels`; pixels labelled -1 are zero.
+    """
+    h, w = labels.shape
+    out = np.zeros((h, w, *image.shape[2:]), image.dtype)
+    for k, p in enumerate(planes):
+        sel = labels == k
+        if sel.any():
+            out[sel] = warp_to_current(image, p, (h, w), interpolation=interpolation)[sel]
+    return out

@@ -15,7 +15,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["ALIGNMENT_MODELS", "CODE_VERSION", "GROWTH_PRESETS", "RESPONSES", "GrowthConfig"]
 
 # Bump when a change of code (not of parameters) changes masks or tables.
-CODE_VERSION = "growth-1"
+CODE_VERSION = "growth-2"
 
 ALIGNMENT_MODELS = ("homography", "affine")
 RESPONSES = ("mask", "probability", "blackhat")
@@ -51,6 +51,12 @@ class GrowthConfig(HashedConfig):
         The convex hull of the inliers must cover at least this fraction of the current
         photo, else the pair is reported ``not_aligned`` (a fit on a small patch does not
         say where the rest of the photo lies).
+    max_planes : int
+        Most transforms fitted per pair, one per planar face the photos share (sequential
+        RANSAC on the matches the earlier ones leave unexplained); each pixel is compared
+        under the one that aligns its block best. 1: a single transform for the photo.
+    min_plane_support_fraction : float
+        Inlier hull a further transform needs (fraction of the photo).
     ncc_block_px : int
         Side of the blocks in which the aligned photos are compared (px); 0 disables it.
     min_block_ncc : float
@@ -66,7 +72,8 @@ class GrowthConfig(HashedConfig):
         subtracted: it absorbs the residual misalignment and the widening of an existing
         crack, which is not growth in length.
     blur_sigma_px : float
-        Gaussian blur of the difference image (px), as in the report's chain.
+        Gaussian blur of the difference image (px), as in the report's chain; continuous
+        responses only (a difference of binary masks is used as it is).
     threshold : float
         Difference (0-1 response units) above which a pixel is growth.
     require_current_defect : bool
@@ -95,6 +102,8 @@ class GrowthConfig(HashedConfig):
     min_inliers: int = 40
     max_residual_px: float = 1.5
     min_support_fraction: float = 0.05
+    max_planes: int = 4
+    min_plane_support_fraction: float = 0.02
     ncc_block_px: int = 48
     min_block_ncc: float = 0.3
     response: Literal["mask", "probability", "blackhat"] = "mask"
@@ -123,6 +132,10 @@ class GrowthConfig(HashedConfig):
         for name in ("ransac_px", "max_residual_px", "max_scale_ratio"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.max_planes < 1:
+            raise ValueError(f"max_planes must be >= 1, got {self.max_planes}")
+        if not 0.0 <= self.min_plane_support_fraction <= 1.0:
+            raise ValueError("min_plane_support_fraction must be in [0, 1]")
         if self.min_inliers < 4:
             raise ValueError(f"min_inliers must be >= 4, got {self.min_inliers}")
         if self.tolerance_px < 0 or self.min_grown_area_px < 0 or self.ncc_block_px < 0:

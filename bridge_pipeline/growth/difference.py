@@ -47,9 +47,13 @@ class GrowthMap:
     grown_area_px : int
         Pixels of ``mask``.
     grown_length_px : float
-        Skeleton length of ``mask`` (px; 1 per edge step, sqrt(2) per diagonal step).
+        Skeleton length of the grown *crack* pixels (px; 1 per edge step, sqrt(2) per
+        diagonal step): ``mask`` outside ``area_mask``.
     n_regions : int
         Connected pieces of ``mask`` (8-connected).
+    area_mask : ndarray, shape (H, W), bool
+        The part of ``mask`` on area defects of the current photo (spalls and other area
+        defects): their growth is an area, not a crack length.
     """
 
     mask: np.ndarray
@@ -57,6 +61,17 @@ class GrowthMap:
     grown_area_px: int
     grown_length_px: float
     n_regions: int
+    area_mask: np.ndarray | None = None
+
+    @property
+    def crack_mask(self) -> np.ndarray:
+        """Grown crack pixels (``mask`` outside ``area_mask``)."""
+        return self.mask if self.area_mask is None else self.mask & ~self.area_mask
+
+    @property
+    def grown_area_defect_px(self) -> int:
+        """Grown pixels on area defects."""
+        return 0 if self.area_mask is None else int(self.area_mask.sum())
 
 
 def skeleton_length_px(mask: np.ndarray) -> float:
@@ -103,6 +118,7 @@ def growth_mask(
     config: GrowthConfig | None = None,
     *,
     current_defect: np.ndarray | None = None,
+    current_area_defect: np.ndarray | None = None,
 ) -> GrowthMap:
     """Difference, blur, threshold and clean: the growth of one aligned pair.
 
@@ -115,11 +131,15 @@ def growth_mask(
     valid : ndarray, shape (H, W), bool
         Pixels where the two photos can be compared.
     config : GrowthConfig, optional
-        Uses ``tolerance_px``, ``blur_sigma_px``, ``threshold``,
+        Uses ``tolerance_px``, ``blur_sigma_px`` (not for ``response="mask"``),
+        ``threshold``,
         ``require_current_defect`` and ``min_grown_area_px``.
     current_defect : ndarray, shape (H, W), bool, optional
         The current defect mask; growth is kept only there when
         ``config.require_current_defect``.
+    current_area_defect : ndarray, shape (H, W), bool, optional
+        Pixels of the current photo's area defects (spalls, other): growth there is
+        reported as area (``area_mask``), not as crack length.
 
     Returns
     -------
@@ -136,7 +156,10 @@ def growth_mask(
     if config.tolerance_px:
         prev = cv2.dilate(prev, _disk(config.tolerance_px))
     diff = np.clip(cur - prev, 0.0, 1.0)
-    if config.blur_sigma_px > 0:
+    # Binary masks are differenced as they are: blurring a one-pixel-wide crack line by
+    # sigma 1 px leaves at most 0.4 of it, under any useful threshold, and the thin new
+    # crack tips are what growth is about.
+    if config.blur_sigma_px > 0 and config.response != "mask":
         diff = cv2.GaussianBlur(diff, (0, 0), config.blur_sigma_px)
     mask = (diff > config.threshold) & valid
     if config.require_current_defect and current_defect is not None:
@@ -148,10 +171,14 @@ def growth_mask(
         keep[0] = False
         mask = keep[labels]
         n = int(keep.sum())
+    area = None
+    if current_area_defect is not None:
+        area = mask & (np.asarray(current_area_defect) != 0)
     return GrowthMap(
         mask=mask,
         difference=diff.astype(np.float32),
         grown_area_px=int(mask.sum()),
-        grown_length_px=skeleton_length_px(mask),
+        grown_length_px=skeleton_length_px(mask if area is None else mask & ~area),
         n_regions=n,
+        area_mask=area,
     )

@@ -9,7 +9,10 @@ atomically (a run that dies leaves the previous complete result or nothing)::
 
     out_dir/
         masks/<name>.png      growth mask per aligned pair: 0 background, 255 grown
+                              crack, 128 grown area defect (spall, other)
         compared/<name>.png   the pixels that were compared (255), per aligned pair
+        planes/<name>.png     which fitted transform each pixel was compared under
+                              (k + 1 for ``plane_matrices[k]``, 0 not compared)
         overlays/<name>.jpg   previous photo aligned | current photo | current photo with
                               growth in red and the previous defects in cyan
         pairs.parquet         one row per current photo (PAIR_SCHEMA): its previous
@@ -45,10 +48,10 @@ from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.defects.imageio import read_image, to_bgr8, to_gray8
 from bridge_pipeline.growth.align import (
     Alignment,
-    align_images,
+    align_planes,
+    plane_labels,
     sift_features,
-    valid_region,
-    warp_to_current,
+    warp_planes,
 )
 from bridge_pipeline.growth.config import CODE_VERSION, GrowthConfig
 from bridge_pipeline.growth.difference import (
@@ -93,9 +96,13 @@ PAIR_SCHEMA = pa.schema(
         ("support_fraction", pa.float32()),
         ("compared_fraction", pa.float32()),
         ("grown_area_px", pa.int64()),
+        ("grown_area_defect_px", pa.int64()),
         ("grown_length_px", pa.float32()),
         ("n_grown_regions", pa.int32()),
         ("current_from_previous", pa.list_(pa.float64(), 9)),
+        ("n_planes", pa.int32()),
+        ("plane_matrices", pa.list_(pa.list_(pa.float64(), 9))),
+        ("plane_fractions", pa.list_(pa.float32())),
     ]
 )
 
@@ -103,6 +110,7 @@ REGION_SCHEMA = pa.schema(
     [
         ("current_image", pa.string()),
         ("region_id", pa.int32()),
+        ("kind", pa.string()),
         ("area_px", pa.int64()),
         ("length_px", pa.float32()),
         ("bbox_x_px", pa.int32()),
@@ -131,7 +139,9 @@ class GrowthResult:
     residual_px_median : float or None
         Median over aligned pairs of their median inlier residual (px).
     grown_area_px : int
+        All grown pixels; ``grown_area_defect_px`` of them on area defects (spalls, other).
     grown_length_px : float
+        Grown crack length (px), summed over the aligned pairs.
     n_grown_regions : int
     alignment_model, response : str
     config_hash, code_version : str
@@ -157,6 +167,7 @@ class GrowthResult:
     code_version: str
     seconds: float
     out_dir: str
+    grown_area_defect_px: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -176,6 +187,10 @@ class PairComparison:
     previous_aligned : ndarray, shape (H, W, 3), uint8, or None
         The previous photo warped into the current one (for overlays).
     previous_defect_aligned : ndarray, shape (H, W), bool, or None
+    planes : tuple of Alignment
+        Every transform fitted (``alignment`` first); empty when the pair did not align.
+    plane_labels : ndarray, shape (H, W), int8, or None
+        Index into ``planes`` under which each pixel was compared, -1 where it was not.
     """
 
     alignment: Alignment
@@ -183,6 +198,8 @@ class PairComparison:
     valid: np.ndarray | None
     previous_aligned: np.ndarray | None
     previous_defect_aligned: np.ndarray | None
+    planes: tuple[Alignment, ...] = ()
+    plane_labels: np.ndarray | None = None
 
     @property
     def compared_fraction(self) -> float:
@@ -207,6 +224,7 @@ def compare_pair(
     previous_defect: np.ndarray | None = None,
     current_defect: np.ndarray | None = None,
     features: tuple | None = None,
+    current_area_defect: np.ndarray | None = None,
 ) -> PairComparison:
     """Align a previous photo to a current one and find the growth between them.
 
@@ -218,6 +236,9 @@ def compare_pair(
     previous_defect, current_defect : ndarray, shape (H, W), optional
         Defect masks of the defect stage (nonzero: defect). Needed for ``response="mask"``;
         ``current_defect`` also gates growth when ``require_current_defect``.
+    current_area_defect : ndarray, shape (H, W), bool, optional
+        The current photo's area defects (spalls, other): growth there is area growth,
+        not crack length (:func:`area_defect_mask`).
     features : tuple, optional
         Precomputed ``(sift_features(previous), sift_features(current))``.
 
@@ -233,27 +254,35 @@ def compare_pair(
                 f"the {label} defect mask is {np.asarray(m).shape[:2]} but its photo is "
                 f"{g.shape}; rerun defect_masks on these photos"
             )
-    alignment = align_images(g_prev, g_cur, config, features=features)
+    planes = align_planes(g_prev, g_cur, config, features=features)
+    alignment = planes[0]
     if not alignment.ok:
         return PairComparison(alignment, None, None, None, None)
-    shape = g_cur.shape
-    valid = valid_region(g_prev, g_cur, alignment, config)
-    r_prev = warp_to_current(_response(g_prev, previous_defect, config), alignment, shape)
+    labels = plane_labels(g_prev, g_cur, planes, config)
+    valid = labels >= 0
+    r_prev = warp_planes(_response(g_prev, previous_defect, config), planes, labels)
     r_cur = _response(g_cur, current_defect, config)
-    growth = growth_mask(r_cur, r_prev, valid, config, current_defect=current_defect)
+    growth = growth_mask(
+        r_cur,
+        r_prev,
+        valid,
+        config,
+        current_defect=current_defect,
+        current_area_defect=current_area_defect,
+    )
     prev_def = None
     if previous_defect is not None:
         prev_def = (
-            warp_to_current(
+            warp_planes(
                 (np.asarray(previous_defect) != 0).astype(np.uint8),
-                alignment,
-                shape,
+                planes,
+                labels,
                 interpolation=cv2.INTER_NEAREST,
             )
             > 0
         )
-    prev_bgr = warp_to_current(to_bgr8(previous_image), alignment, shape)
-    return PairComparison(alignment, growth, valid, prev_bgr, prev_def)
+    prev_bgr = warp_planes(to_bgr8(previous_image), planes, labels)
+    return PairComparison(alignment, growth, valid, prev_bgr, prev_def, tuple(planes), labels)
 
 
 def draw_overlay(current_image: np.ndarray, comparison: PairComparison) -> np.ndarray:
@@ -295,6 +324,19 @@ def _write_png(path: Path, mask: np.ndarray) -> None:
     write_image_atomic(path, np.where(mask, 255, 0).astype(np.uint8))
 
 
+def _write_growth_png(path: Path, growth: GrowthMap) -> None:
+    """255 grown crack, 128 grown area defect, 0 elsewhere."""
+    out = np.where(growth.mask, 255, 0).astype(np.uint8)
+    if growth.area_mask is not None:
+        out[growth.area_mask] = 128
+    write_image_atomic(path, out)
+
+
+def _write_labels(path: Path, labels: np.ndarray) -> None:
+    """Plane index + 1 per pixel (0: not compared), 8-bit PNG."""
+    write_image_atomic(path, (labels.astype(np.int16) + 1).astype(np.uint8))
+
+
 def _write_jpeg(path: Path, image: np.ndarray, max_width_px: int = 3600) -> None:
     if image.shape[1] > max_width_px:
         s = max_width_px / image.shape[1]
@@ -308,30 +350,68 @@ def _write_table(path: Path, rows: list[dict[str, Any]], schema: pa.Schema) -> N
         pq.write_table(table, tmp)
 
 
-def _regions(name: str, mask: np.ndarray) -> list[dict[str, Any]]:
+def _regions(name: str, growth: GrowthMap) -> list[dict[str, Any]]:
+    """One row per connected piece of crack growth (with its length) and of area-defect
+    growth (length null)."""
     from bridge_pipeline.growth.difference import skeleton_length_px
 
-    if not mask.any():
-        return []
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
-    rows = []
-    for k in range(1, n):
-        x, y, w, h, area = (int(v) for v in stats[k])
-        rows.append(
-            {
-                "current_image": name,
-                "region_id": k,
-                "area_px": area,
-                "length_px": skeleton_length_px(labels[y : y + h, x : x + w] == k),
-                "bbox_x_px": x,
-                "bbox_y_px": y,
-                "bbox_w_px": w,
-                "bbox_h_px": h,
-                "centroid_x_px": float(cents[k][0]),
-                "centroid_y_px": float(cents[k][1]),
-            }
+    rows: list[dict[str, Any]] = []
+    parts = [("crack", growth.crack_mask)]
+    if growth.area_mask is not None:
+        parts.append(("area", growth.area_mask))
+    for kind, mask in parts:
+        if not mask.any():
+            continue
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(
+            mask.view(np.uint8), connectivity=8
         )
+        for k in range(1, n):
+            x, y, w, h, area = (int(v) for v in stats[k])
+            piece = labels[y : y + h, x : x + w] == k
+            rows.append(
+                {
+                    "current_image": name,
+                    "region_id": len(rows) + 1,
+                    "kind": kind,
+                    "area_px": area,
+                    "length_px": skeleton_length_px(piece) if kind == "crack" else None,
+                    "bbox_x_px": x,
+                    "bbox_y_px": y,
+                    "bbox_w_px": w,
+                    "bbox_h_px": h,
+                    "centroid_x_px": float(cents[k][0]),
+                    "centroid_y_px": float(cents[k][1]),
+                }
+            )
     return rows
+
+
+def area_defect_mask(
+    rows: list[dict[str, Any]], defect_mask: np.ndarray | None, shape: tuple[int, int]
+) -> np.ndarray | None:
+    """Pixels of a photo's area defects: its defect-table rows whose type is not
+    ``crack`` (outline filled), within the defect mask. None without rows or mask."""
+    area_rows = [r for r in rows if r.get("type") != "crack" and r.get("contour_xy_px") is not None]
+    if defect_mask is None:
+        return None
+    out = np.zeros(shape[:2], np.uint8)
+    for r in area_rows:
+        pts = np.asarray([list(v) for v in r["contour_xy_px"]], np.int32).reshape(-1, 1, 2)
+        if len(pts) >= 3:
+            cv2.fillPoly(out, [pts], 1)
+    return (out > 0) & (np.asarray(defect_mask) != 0)
+
+
+def _defect_rows(defects_dir: Path | None) -> dict[str, list[dict[str, Any]]]:
+    """The defect table's rows per photo file stem (empty without a table)."""
+    path = None if defects_dir is None else Path(defects_dir) / "defects.parquet"
+    if path is None or not path.is_file():
+        return {}
+    cols = ["image", "type", "contour_xy_px"]
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in pq.read_table(path, columns=cols).to_pylist():
+        out.setdefault(Path(r["image"]).stem, []).append(r)
+    return out
 
 
 def _row(
@@ -364,10 +444,20 @@ def _row(
         "support_fraction": f(a.support_fraction) if a else None,
         "compared_fraction": comparison.compared_fraction if g is not None else None,
         "grown_area_px": g.grown_area_px if g else None,
+        "grown_area_defect_px": g.grown_area_defect_px if g else None,
         "grown_length_px": g.grown_length_px if g else None,
         "n_grown_regions": g.n_regions if g else None,
         "current_from_previous": (
             a.matrix.ravel().tolist() if a is not None and a.matrix is not None else None
+        ),
+        "n_planes": len(comparison.planes) if g is not None else None,
+        "plane_matrices": (
+            [p.matrix.ravel().tolist() for p in comparison.planes] if g is not None else None
+        ),
+        "plane_fractions": (
+            [float((comparison.plane_labels == k).mean()) for k in range(len(comparison.planes))]
+            if g is not None
+            else None
         ),
     }
 
@@ -407,6 +497,7 @@ def _summary(
         n_no_pair=sum(r["status"] == "no_pair" for r in rows),
         residual_px_median=float(np.median(res)) if res else None,
         grown_area_px=int(sum(r["grown_area_px"] for r in aligned)),
+        grown_area_defect_px=int(sum(r["grown_area_defect_px"] or 0 for r in aligned)),
         grown_length_px=round(float(sum(r["grown_length_px"] for r in aligned)), 2),
         n_grown_regions=n_regions,
         alignment_model=config.alignment_model,
@@ -455,7 +546,7 @@ def no_baseline_result(
     out_dir = Path(out_dir)
     rows = [_row(n, None, "no_pair", reason, config) for n in (current_images or [])]
     with atomic_dir(out_dir) as tmp:
-        for sub in ("masks", "compared", "overlays"):
+        for sub in ("masks", "compared", "planes", "overlays"):
             (tmp / sub).mkdir()
         _write_table(tmp / "pairs.parquet", rows, PAIR_SCHEMA)
         _write_table(tmp / "regions.parquet", [], REGION_SCHEMA)
@@ -538,8 +629,9 @@ def run_growth(
     rows: list[dict[str, Any]] = []
     regions: list[dict[str, Any]] = []
     prev_cache: dict[str, tuple] = {}
+    cur_rows = _defect_rows(cur_def)
     with atomic_dir(out_dir) as tmp:
-        for sub in ("masks", "compared", "overlays"):
+        for sub in ("masks", "compared", "planes", "overlays"):
             (tmp / sub).mkdir()
         for i, name in enumerate(names):
             pair = pairs.get(name)
@@ -556,22 +648,29 @@ def run_growth(
                     prev_cache.clear()  # pairs come in flight order: one entry is enough
                     prev_cache[pair.previous_image] = sift_features(to_gray8(prev_img), config)
                 feats = (prev_cache[pair.previous_image], sift_features(to_gray8(cur_img), config))
+                cur_mask = _read_mask(cur_def, name)
                 cmp = compare_pair(
                     prev_img,
                     cur_img,
                     config,
                     previous_defect=_read_mask(prev_def, pair.previous_image),
-                    current_defect=_read_mask(cur_def, name),
+                    current_defect=cur_mask,
                     features=feats,
+                    current_area_defect=area_defect_mask(
+                        cur_rows.get(Path(name).stem, []),
+                        cur_mask,
+                        cur_img.shape,
+                    ),
                 )
                 stem = Path(name).stem
                 if cmp.growth is None:
                     rows.append(_row(name, pair, "not_aligned", cmp.alignment.reason, config, cmp))
                 else:
                     rows.append(_row(name, pair, "aligned", "", config, cmp))
-                    _write_png(tmp / "masks" / f"{stem}.png", cmp.growth.mask)
+                    _write_growth_png(tmp / "masks" / f"{stem}.png", cmp.growth)
                     _write_png(tmp / "compared" / f"{stem}.png", cmp.valid)
-                    regions.extend(_regions(name, cmp.growth.mask))
+                    _write_labels(tmp / "planes" / f"{stem}.png", cmp.plane_labels)
+                    regions.extend(_regions(name, cmp.growth))
                 if write_overlays:
                     _write_jpeg(tmp / "overlays" / f"{stem}.jpg", draw_overlay(cur_img, cmp))
                 log.debug("%s: %s %s", name, rows[-1]["status"], rows[-1]["reason"])

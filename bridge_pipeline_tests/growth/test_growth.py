@@ -213,3 +213,59 @@ def test_growth_never_imports_dagster():
         "for k in sys.modules)\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_second_face_is_compared_under_its_own_transform(tex):
+    """Two faces in one photo, moved differently between the dates (a homography fits one
+    plane): the crack grows on the smaller face, which one transform cannot align."""
+    other = scene.texture(2)
+    cur_b = scene.look_down((-0.35, 0.0, 1.0))
+    prev_b = scene.look_down((-0.32, 0.05, 0.95), yaw_deg=-6.0, tilt_deg=-5.0)
+    t_prev, m_prev = scene.draw_crack(other, scene.crack_polyline(SHORT_M))
+    t_cur, m_cur = scene.draw_crack(other, scene.crack_polyline(LONG_M))
+    seam = int(0.6 * scene.W)
+
+    def compose(left, right):
+        out = left.copy()
+        out[:, seam:] = right[:, seam:]
+        return out
+
+    prev = compose(scene.photo(tex, *PREV), scene.photo(t_prev, *prev_b))
+    cur = compose(scene.photo(tex, *CUR), scene.photo(t_cur, *cur_b))
+    blank = np.zeros((scene.H, scene.W), np.uint8)
+    mp = compose(blank, scene.photo(m_prev.astype(np.uint8) * 255, *prev_b))
+    mc = compose(blank, scene.photo(m_cur.astype(np.uint8) * 255, *cur_b))
+    truth = _grown_length_px(cur_b)
+    single = compare_pair(prev, cur, GrowthConfig(max_planes=1, min_inliers=20),
+                          previous_defect=mp, current_defect=mc)  # fmt: skip
+    multi = compare_pair(prev, cur, GrowthConfig(min_inliers=20),
+                         previous_defect=mp, current_defect=mc)  # fmt: skip
+    assert single.alignment.ok and multi.alignment.ok
+    # the larger face is fitted first; the second face gets its own transform
+    assert len(single.planes) == 1 and len(multi.planes) >= 2
+    right = np.s_[:, seam + 8 :]
+    assert single.valid[right].mean() < 0.2
+    assert multi.valid[right].mean() > 0.6
+    assert (multi.plane_labels[right] == 1).mean() > 0.6
+    assert multi.growth.grown_length_px == pytest.approx(truth, abs=10)
+    assert single.growth.grown_length_px < 0.3 * truth
+
+
+def test_growth_on_an_area_defect_is_area_not_crack_length():
+    from bridge_pipeline.growth import growth_mask
+    from bridge_pipeline.growth.stage import area_defect_mask
+
+    cur = np.zeros((80, 120), np.float32)
+    cur[20, 10:60] = 1.0  # a new crack, 1 px wide
+    cur[40:70, 80:110] = 1.0  # a new spall
+    valid = np.ones(cur.shape, bool)
+    spall_row = {"type": "spall", "contour_xy_px": [[80, 40], [109, 40], [109, 69], [80, 69]]}
+    crack_row = {"type": "crack", "contour_xy_px": [[10, 20], [59, 20]]}
+    area = area_defect_mask([spall_row, crack_row], cur > 0, cur.shape)
+    assert area.sum() == 30 * 30 and not area[20].any()
+    g = growth_mask(cur, np.zeros_like(cur), valid, GrowthConfig(), current_defect=cur > 0,
+                    current_area_defect=area)  # fmt: skip
+    assert g.grown_area_px == 50 + 900 and g.grown_area_defect_px == 900
+    assert g.grown_length_px == pytest.approx(49, abs=1)  # the crack only
+    # a 1-px-wide new crack survives: binary masks are not blurred before the threshold
+    assert g.crack_mask[20, 10:60].all()

@@ -108,6 +108,7 @@ def growth_diffs(
             else float("nan"),
             "grown_length_px": round(result.grown_length_px, 1),
             "grown_area_px": result.grown_area_px,
+            "grown_area_defect_px": result.grown_area_defect_px,
             "alignment_model": result.alignment_model,
             "config": f"{config.preset} ({result.config_hash[:8]})",
             "pairs_table": MetadataValue.path(str(folder / "pairs.parquet")),
