@@ -122,7 +122,7 @@ def _fit_propagate(xyz: np.ndarray, idx: np.ndarray, fit, config: ElementsConfig
 
 def _run_recipe(
     xyz: np.ndarray, normals: np.ndarray, recipe: Recipe, config: ElementsConfig
-) -> np.ndarray:
+) -> tuple[np.ndarray, list[str]]:
     """Cluster name index per point (into the order clusters were made), -1 none."""
     from sklearn.cluster import AgglomerativeClustering
     from sklearn.mixture import GaussianMixture
@@ -147,10 +147,19 @@ def _run_recipe(
                     f"point (limit {config.seed_max_dist_m} m); pick a point on the cloud"
                 )
             if len(idx) == 0 or not np.isin(seed, idx):
-                sub_tree = cKDTree(xyz[idx]) if len(idx) else None
-                if sub_tree is None:
+                if len(idx) == 0:
                     raise RecipeError(f"{entry}: no points left to grow a region in")
-                _, js = sub_tree.query(p["seed_xyz"], k=1)
+                dist, js = cKDTree(xyz[idx]).query(p["seed_xyz"], k=1)
+                if dist > config.seed_max_dist_m:
+                    # the clicked point went to another cluster: growing from whatever
+                    # point of this step's set lies nearest would segment another surface
+                    owner = names[cluster[seed]] if cluster[seed] >= 0 else "remaining"
+                    raise RecipeError(
+                        f"{entry}: the point nearest seed_xyz {p['seed_xyz']} belongs to "
+                        f"cluster {owner!r}, and the nearest point this step may take "
+                        f"({step.on}) is {dist:.2f} m away (limit {config.seed_max_dist_m} m); "
+                        "pick the seed on a surface no earlier step took, or reorder the steps"
+                    )
                 seed = idx[js]
             nref = normals[seed]
             cosang = normals[idx] @ nref

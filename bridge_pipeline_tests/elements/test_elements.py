@@ -83,6 +83,39 @@ def test_recipe_runtime_errors():
         segment(xyz, nrm, recipe=big)
 
 
+def test_normal_region_seed_taken_by_an_earlier_step_is_an_error():
+    # two flat patches 3 m apart; the second step's click lies on the first patch, which
+    # the first step took: growing from the nearest free point (on the other patch)
+    # would label a surface the person never clicked
+    g = np.stack(np.meshgrid(np.arange(0, 2, 0.1), np.arange(0, 2, 0.1)), -1).reshape(-1, 2)
+    xyz = np.concatenate(
+        [np.c_[g, np.zeros(len(g))], np.c_[g + np.array([5.0, 0.0]), np.full(len(g), 3)]]
+    )
+    nrm = np.tile([0.0, 0.0, 1.0], (len(xyz), 1))
+    ok = parse_recipe(
+        {
+            "steps": [
+                {"op": "normal_region", "name": "a", "seed_xyz": [1, 1, 0]},
+                {"op": "normal_region", "name": "b", "seed_xyz": [6, 1, 3]},
+            ],
+            "labels": {"a": {"type": "deck"}, "b": {"type": "slab"}},
+        }
+    )
+    seg = segment(xyz, nrm, recipe=ok)
+    assert (seg.labels[: len(g)] == 0).all() and (seg.labels[len(g) :] == 1).all()
+    twice = parse_recipe(
+        {
+            "steps": [
+                {"op": "normal_region", "name": "a", "seed_xyz": [1, 1, 0]},
+                {"op": "normal_region", "name": "b", "seed_xyz": [1.5, 1, 0]},
+            ],
+            "labels": {"a": {"type": "deck"}, "b": {"type": "slab"}},
+        }
+    )
+    with pytest.raises(RecipeError, match=r"steps\[1\] \(normal_region 'b'\).*cluster 'a'"):
+        segment(xyz, nrm, recipe=twice)
+
+
 def test_recipe_path_runs_and_names_clusters():
     _, xyz, nrm, _ = _cloud("girder", density=30.0)
     top = xyz[np.argmax(xyz[:, 2] * (nrm[:, 2] > 0.9) * (np.abs(xyz[:, :2]).sum(1) < 3))]
