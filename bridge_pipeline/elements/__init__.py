@@ -14,6 +14,7 @@ from bridge_pipeline.elements.io import (
     ElementsResult,
     previous_in_frame,
     read_labelled,
+    recipe_change,
     run_elements,
 )
 from bridge_pipeline.elements.recipe import (
@@ -52,6 +53,7 @@ __all__ = [
     "parse_recipe",
     "previous_in_frame",
     "read_labelled",
+    "recipe_change",
     "run_elements",
     "segment",
 ]

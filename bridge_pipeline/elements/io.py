@@ -19,7 +19,13 @@ import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
 from bridge_pipeline.core.imagefile import write_image_atomic
-from bridge_pipeline.elements.recipe import ElementLabel, Recipe, load_recipe, parse_recipe
+from bridge_pipeline.elements.recipe import (
+    ElementLabel,
+    Recipe,
+    RecipeError,
+    load_recipe,
+    parse_recipe,
+)
 from bridge_pipeline.elements.segment import ElementsConfig, PreviousLabels, segment
 
 __all__ = [
@@ -30,6 +36,7 @@ __all__ = [
     "previous_in_frame",
     "read_inspection_cloud",
     "read_labelled",
+    "recipe_change",
     "run_elements",
 ]
 
@@ -338,3 +345,36 @@ def run_elements(
     }
     write_text_atomic(out_dir / ELEMENTS_SUMMARY_FILE, json.dumps(summary, indent=1))
     return ElementsResult(out_dir=out_dir, summary=summary, table=seg.table)
+
+
+def recipe_change(labelled_dir: str | Path, recipe_path: str | Path) -> str | None:
+    """Why a labelled inspection no longer matches the bridge's recipe file, or None.
+
+    ``labelled_dir`` is the output of :func:`run_elements` (its ``elements.json`` records
+    the recipe used and its hash); ``recipe_path`` the bridge's ``elements.yaml`` as it
+    is now. A recipe written, removed, or edited so that it parses to other steps or
+    names (not a comment or whitespace) changes the labels; a run whose recipe came from
+    the launchpad (``recipe_override``) does not depend on the file. None also when the
+    folder has no summary (never labelled: nothing to compare).
+    """
+    try:
+        summary = json.loads((Path(labelled_dir) / ELEMENTS_SUMMARY_FILE).read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+    if summary.get("recipe_source") == "override":
+        return None
+    used = summary.get("recipe_hash") if summary.get("recipe_source") else None
+    path = Path(recipe_path)
+    now = None
+    if path.exists():
+        try:
+            now = load_recipe(path).hash
+        except RecipeError as exc:
+            return f"{path.name} was edited and no longer parses ({exc})"
+    if now == used:
+        return None
+    if used is None:
+        return f"{path.name} was written since (the labels were automatic)"
+    if now is None:
+        return f"{path.name} was removed since (the labels used recipe {used[:8]})"
+    return f"{path.name} was edited since (recipe {used[:8]} -> {now[:8]})"

@@ -96,12 +96,24 @@ def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
     from dagster import AssetKey
 
     from bridge_pipeline.orchestration.assets.flight_images import STAGE as ROOT
-    from bridge_pipeline.orchestration.jobs import inspection_targets, previous_inspection_deps
+    from bridge_pipeline.orchestration.jobs import (
+        input_checks,
+        inspection_targets,
+        previous_inspection_deps,
+    )
+    from bridge_pipeline.orchestration.resources import StoreResource
     from bridge_pipeline.orchestration.staleness import partition_inspection, scan_stale
 
     graph = defs.resolve_asset_graph()
     targets = inspection_targets(graph)
-    scan = scan_stale(instance, graph, targets=targets, previous_deps=previous_inspection_deps())
+    store = (defs.resources or {}).get("store")
+    scan = scan_stale(
+        instance,
+        graph,
+        targets=targets,
+        previous_deps=previous_inspection_deps(),
+        input_checks=input_checks(store.get()) if isinstance(store, StoreResource) else None,
+    )
     ingested = set()
     for p in instance.get_materialized_partitions(AssetKey(ROOT)):
         key = partition_inspection(p)

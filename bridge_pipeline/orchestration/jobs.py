@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from dagster import AssetKey, AssetSelection, define_asset_job
+
+from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 
 # Materialized on demand (launchpad, backfills), not by the per-upload job: the automatic
 # element path needs the deck top and soffit in the cloud, and the CPU dense stage does
@@ -47,6 +51,23 @@ def previous_inspection_deps() -> dict[AssetKey, tuple[AssetKey, ...]]:
         AssetKey(k): tuple(AssetKey(d) for d in deps)
         for k, deps in PREVIOUS_INSPECTION_DEPS.items()
     }
+
+
+InputCheck = Callable[[InspectionKey], str | None]
+
+
+def input_checks(store: LocalArtifactStore) -> dict[AssetKey, InputCheck]:
+    """Per asset, the check of an input that is a file a person edits, not an asset
+    (:func:`~bridge_pipeline.orchestration.staleness.scan_stale`): a bridge's
+    ``elements.yaml`` for ``element_labels``."""
+    from bridge_pipeline.elements import recipe_change
+    from bridge_pipeline.orchestration.assets.element_labels import RECIPE_FILE
+    from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS
+
+    def recipe(key: InspectionKey) -> str | None:
+        return recipe_change(store.stage_dir(key, ELEMENTS), store.root / key.bridge / RECIPE_FILE)
+
+    return {AssetKey(ELEMENTS): recipe}
 
 
 def run_tags_for(asset_graph, keys) -> dict[str, str]:

@@ -22,6 +22,7 @@ from dagster import (
 from bridge_pipeline.core.scan import ScanState, poll_landing
 from bridge_pipeline.core.store import InspectionKey
 from bridge_pipeline.orchestration.jobs import (
+    input_checks,
     inspection_job,
     inspection_targets,
     previous_inspection_deps,
@@ -35,7 +36,7 @@ from bridge_pipeline.orchestration.partitions import (
     missing_partition_keys,
     partition_key,
 )
-from bridge_pipeline.orchestration.resources import LandingZone
+from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.staleness import scan_stale
 
 MAX_RUNS_PER_TICK = 20
@@ -111,13 +112,14 @@ MAX_STALE_RUNS_PER_TICK = 50
     "or upstream data changed since they ran, and re-runs just those (one run per "
     "inspection). Phantom bridge x date cells are never evaluated.",
 )
-def stale_rerun_sensor(context: SensorEvaluationContext) -> SensorResult:
+def stale_rerun_sensor(context: SensorEvaluationContext, store: StoreResource) -> SensorResult:
     graph = context.repository_def.asset_graph
     scan = scan_stale(
         context.instance,
         graph,
         targets=inspection_targets(graph),
         previous_deps=previous_inspection_deps(),
+        input_checks=input_checks(store.get()),
     )
     requests = [
         RunRequest(

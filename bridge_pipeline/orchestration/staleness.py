@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 
 from dagster import AssetKey, DagsterInstance
 from dagster._core.definitions.assets.graph.base_asset_graph import BaseAssetGraph
@@ -142,6 +142,7 @@ def scan_stale(
     targets: Collection[AssetKey],
     inspections: Iterable[InspectionKey] | None = None,
     previous_deps: Mapping[AssetKey, Collection[AssetKey]] | None = None,
+    input_checks: Mapping[AssetKey, Callable[[InspectionKey], str | None]] | None = None,
 ) -> StaleScan:
     """Find, among the inspections that have data, the assets that need to run again.
 
@@ -159,6 +160,10 @@ def scan_stale(
         an asset is stale when that asset of the previous inspection (the bridge's latest
         earlier one that has it) was materialized after it: a re-run or a late upload of
         an earlier date changed its baseline. Dagster has no such dependency.
+    input_checks
+        Inputs that are files a person edits, not assets (a bridge's ``elements.yaml``):
+        per asset, a function of the inspection that says why its materialization no
+        longer matches that input, or None. Called only where the asset was materialized.
 
     Inspections with a run queued or in progress are left out (``in_flight``): that run
     will bring them up to date, or fail and be scanned next time. A run whose process is
@@ -207,6 +212,11 @@ def scan_stale(
                     pk = partition_inspection(prev)
                     rerun[k] = f"previous inspection {pk} has a newer {dep.to_user_string()}"
                     break
+        for k, check in (input_checks or {}).items():
+            if k in rerun or k not in versions or versions[k].get(p) is None:
+                continue
+            if (why := check(key)) is not None:
+                rerun[k] = why
         if rerun:
             rerun = _with_downstream(rerun, topo, asset_graph, versions, targets, p)
         if rerun:

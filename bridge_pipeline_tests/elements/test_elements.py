@@ -189,3 +189,41 @@ def test_run_elements_outputs(tmp_path):
         tmp_path / "cloud", sparse, tmp_path / "out2", recipe_path=tmp_path / "elements.yaml"
     )
     assert res2.summary["method"] == "recipe" and len(res2.summary["recipe_hash"]) == 16
+
+
+RECIPE_A = """
+steps:
+  - {op: normal_region, name: deck, seed_xyz: [0.0, 0.0, 5.85], angle_deg: 10}
+labels:
+  deck: {element_id: deck, name: Deck, type: deck}
+"""
+
+
+def test_recipe_change_says_when_the_labels_no_longer_match_the_file(tmp_path):
+    from bridge_pipeline.elements import ELEMENTS_SUMMARY_FILE, parse_recipe, recipe_change
+
+    out, recipe = tmp_path / "element_labels", tmp_path / "elements.yaml"
+    out.mkdir()
+
+    def labelled(source, rhash):
+        summary = {"recipe_source": source, "recipe_hash": rhash}
+        (out / ELEMENTS_SUMMARY_FILE).write_text(json.dumps(summary))
+
+    assert recipe_change(tmp_path / "never", recipe) is None  # never labelled
+    labelled(None, None)  # automatic labels, no file
+    assert recipe_change(out, recipe) is None
+    recipe.write_text(RECIPE_A)
+    assert "written since" in recipe_change(out, recipe)
+    labelled(str(recipe), parse_recipe(RECIPE_A).hash)
+    assert recipe_change(out, recipe) is None
+    recipe.write_text("# checked by R. Lee\n" + RECIPE_A + "\n\n")  # same recipe
+    assert recipe_change(out, recipe) is None
+    recipe.write_text(RECIPE_A.replace("angle_deg: 10", "angle_deg: 12"))
+    assert "edited since" in recipe_change(out, recipe)
+    recipe.write_text("steps: [{op: kmeans}]")
+    assert "no longer parses" in recipe_change(out, recipe)
+    recipe.unlink()
+    assert "removed since" in recipe_change(out, recipe)
+    labelled("override", "abc")  # the launchpad's recipe does not read the file
+    recipe.write_text(RECIPE_A)
+    assert recipe_change(out, recipe) is None

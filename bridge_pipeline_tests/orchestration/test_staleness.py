@@ -24,12 +24,17 @@ from dagster import (
 )
 
 from bridge_pipeline.core.landing import write_ready
+from bridge_pipeline.core.store import LocalArtifactStore
 from bridge_pipeline.defects.classifier import ClassifierParams
 from bridge_pipeline.defects.config import preset
 from bridge_pipeline.definitions import build_definitions
 from bridge_pipeline.orchestration.assets import flight_images
 from bridge_pipeline.orchestration.backfill import Scope, plan_backfill, run_backfill
-from bridge_pipeline.orchestration.jobs import inspection_targets, previous_inspection_deps
+from bridge_pipeline.orchestration.jobs import (
+    input_checks,
+    inspection_targets,
+    previous_inspection_deps,
+)
 from bridge_pipeline.orchestration.partitions import (
     partition_key,
     register_inspection,
@@ -86,6 +91,7 @@ def world(instance, tmp_path):
             graph,
             targets=inspection_targets(graph),
             previous_deps=previous_inspection_deps(),
+            input_checks=input_checks(LocalArtifactStore(store)),
         )
 
     for key in (A, B):
@@ -94,6 +100,7 @@ def world(instance, tmp_path):
     return {
         "instance": instance,
         "landing": landing,
+        "store": store,
         "run": run,
         "scan": scan,
         "resources": resources,
@@ -246,7 +253,9 @@ def test_inspection_with_a_run_in_flight_is_left_alone_unless_its_process_died(w
 
 def test_stale_sensor_requests_one_run_per_stale_inspection(world, instance):
     defs = stand_in(dense_reconstruction="2")
-    ctx = build_sensor_context(instance=instance, definitions=defs)
+    ctx = build_sensor_context(
+        instance=instance, definitions=defs, resources={"store": world["resources"]["store"]}
+    )
     result = stale_rerun_sensor(ctx)
     assert len(result.run_requests) == 2
     req = result.run_requests[0]
@@ -257,7 +266,13 @@ def test_stale_sensor_requests_one_run_per_stale_inspection(world, instance):
     # dense is heavy: the run carries the tag the run queue limits (asset tags do not)
     assert req.tags["bridge_pipeline/heavy"] == "cpu"
     assert REAL.resolve_job_def("inspection_job").tags["bridge_pipeline/heavy"] == "cpu"
-    fresh = stale_rerun_sensor(build_sensor_context(instance=instance, definitions=stand_in()))
+    fresh = stale_rerun_sensor(
+        build_sensor_context(
+            instance=instance,
+            definitions=stand_in(),
+            resources={"store": world["resources"]["store"]},
+        )
+    )
     assert fresh.run_requests == [] and "none stale" in fresh.skip_reason.skip_message
 
 
@@ -373,3 +388,41 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
     assert got["dense_reconstruction"] == "upstream sparse_reconstruction re-runs"
     world["run"](stand_in(), ("BR-1", "2026-06-01"), sorted(got))
     assert pairs(world["scan"]()) == set()
+
+
+def test_editing_a_bridges_recipe_reruns_its_labelled_inspections(world, instance):
+    import json
+
+    from bridge_pipeline.elements import ELEMENTS_SUMMARY_FILE
+
+    world["run"](stand_in(), A, ["element_labels"])
+    world["run"](stand_in(), A, sorted({a for a, _ in world["scan"]().pairs()}))
+    assert pairs(world["scan"]()) == set()
+    # what the real asset leaves in the store: automatic labels, no recipe
+    labelled = world["store"] / A[0] / A[1] / "element_labels"
+    labelled.mkdir(parents=True, exist_ok=True)
+    (labelled / ELEMENTS_SUMMARY_FILE).write_text(
+        json.dumps({"recipe_source": None, "recipe_hash": None})
+    )
+    assert pairs(world["scan"]()) == set()
+    (world["store"] / A[0] / "elements.yaml").write_text(
+        "steps:\n  - {op: normal_region, name: deck, seed_xyz: [0, 0, 5], angle_deg: 10}\n"
+        "labels:\n  deck: {element_id: deck, name: Deck, type: deck}\n"
+    )
+    scan = world["scan"]()
+    got = {a: r for s in scan.stale for a, r in ((x.asset, x.reason) for x in s.assets)}
+    assert "elements.yaml was written since" in got["element_labels"]
+    assert {p for _, p in scan.pairs()} == {"BR-1|2026-04-01"}  # B was never labelled
+    assert {"mapped_defects", "damage_cubes"} <= set(got)
+    # the sensor and the backfill plan read the same store
+    defs = Definitions(
+        assets=list(stand_in().assets or []),
+        resources=world["resources"],
+    )
+    ctx = build_sensor_context(
+        instance=instance, definitions=defs, resources={"store": world["resources"]["store"]}
+    )
+    req = stale_rerun_sensor(ctx)
+    assert [r.partition_key.keys_by_dimension["bridge"] for r in req.run_requests] == ["BR-1"]
+    plan = plan_backfill(instance, defs, world["landing"], Scope())
+    assert [str(s.key) for s in plan.steps] == ["BR-1/2026-04-01"]

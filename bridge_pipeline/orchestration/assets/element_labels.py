@@ -4,9 +4,11 @@ A thin adapter over :func:`bridge_pipeline.elements.run_elements`. The recipe (t
 report's ordered segmentation steps and the cluster names) is the bridge's
 ``<store>/<bridge>/elements.yaml`` when a person has written one, or YAML pasted into the
 launchpad config (which wins); without either the automatic path names the elements from
-geometry. Labels carry over from the bridge's previous labelled inspection. Editing
-``elements.yaml`` does not mark partitions stale by itself: rematerialize the bridge's
-partitions (its hash is in the metadata of each materialization).
+geometry. Labels carry over from the bridge's previous labelled inspection. Writing,
+editing (so that it parses to other steps or names) or removing ``elements.yaml`` makes
+the bridge's labelled partitions stale for the stale-rerun sensor and the backfill
+command (:func:`bridge_pipeline.elements.recipe_change`; the recipe's hash is in each
+materialization's metadata). Dagster's own staleness view does not see the file.
 """
 
 from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
