@@ -173,6 +173,10 @@ def main(argv=None) -> int:
     ap.add_argument("--responses", default="mask")
     ap.add_argument("--planes", default="4", help="max_planes values to compare, e.g. 1,4")
     ap.add_argument(
+        "--gates", default="0",
+        help="previous_probability_gate values to compare (response mask), e.g. 0,0.3",
+    )  # fmt: skip
+    ap.add_argument(
         "--masks", default="detector",
         help="defect masks differenced: detector (the defect stage), truth (the truth masks: "
         "the growth stage's own figures), or both",
@@ -216,19 +220,26 @@ def main(argv=None) -> int:
         for masks in mask_sets:
             ddir = {"detector": "defects", "truth": "defects_truth"}[masks]
             for response in args.responses.split(","):
-                for planes in (int(v) for v in args.planes.split(",")):
+                variants = [
+                    (int(pl), float(g))
+                    for pl in args.planes.split(",")
+                    for g in (args.gates.split(",") if response == "mask" else ["0"])
+                ]
+                for planes, gate in variants:
                     for model in args.models.split(","):
                         gc = GrowthConfig(
                             alignment_model=model, response=response, max_planes=planes,
+                            previous_probability_gate=gate,
                             threshold={"mask": 0.5, "probability": 0.3, "blackhat": 0.2}[response],
                         )  # fmt: skip
-                        out = work / "growth" / f"{poses}-{masks}-{model}-{response}-p{planes}"
+                        name = f"{poses}-{masks}-{model}-{response}-p{planes}-g{gate}"
+                        out = work / "growth" / name
                         t = time.perf_counter()
                         res = run_growth(cur_up, c / sub, c / ddir, prev_up, p / sub,
                                          p / ddir, out, gc)  # fmt: skip
                         secs = time.perf_counter() - t
                         row = {"poses": poses, "masks": masks, "model": model,
-                               "response": response, "planes": planes}  # fmt: skip
+                               "response": response, "planes": planes, "gate": gate}  # fmt: skip
                         row.update(score_run(out, prev_up, cur_up, c / ddir, args.tol))
                         row["s_per_pair"] = secs / max(res.n_paired, 1)
                         rows.append(row)

@@ -67,6 +67,11 @@ class GrowthConfig(HashedConfig):
         What is differenced: ``mask`` the defect stage's masks; ``probability`` the default
         detector's crack probability (recomputed on both photos); ``blackhat`` the report's
         chain stopped after the black-hat transform (section 4.2, as written).
+    previous_probability_gate : float
+        With ``response="mask"``: previous-photo pixels whose crack probability (the
+        default detector's) reaches this count as crack at the earlier date too, so a
+        crack the detector missed then by a small margin is not reported as growth.
+        0 disables it (and skips the probability map).
     tolerance_px : int
         The aligned previous response is dilated by this radius (px) before it is
         subtracted: it absorbs the residual misalignment and the widening of an existing
@@ -107,6 +112,7 @@ class GrowthConfig(HashedConfig):
     ncc_block_px: int = 48
     min_block_ncc: float = 0.3
     response: Literal["mask", "probability", "blackhat"] = "mask"
+    previous_probability_gate: float = 0.0
     tolerance_px: int = 3
     blur_sigma_px: float = 1.0
     threshold: float = 0.5
@@ -142,6 +148,10 @@ class GrowthConfig(HashedConfig):
             raise ValueError("tolerance_px, min_grown_area_px and ncc_block_px must be >= 0")
         if self.blur_sigma_px < 0:
             raise ValueError(f"blur_sigma_px must be >= 0, got {self.blur_sigma_px}")
+        if not 0.0 <= self.previous_probability_gate < 1.0:
+            raise ValueError(
+                f"previous_probability_gate must be in [0, 1), got {self.previous_probability_gate}"
+            )
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
         if not 0.0 <= self.min_overlap <= 1.0 or not 0.0 <= self.min_support_fraction <= 1.0:

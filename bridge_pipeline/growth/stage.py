@@ -260,7 +260,12 @@ def compare_pair(
         return PairComparison(alignment, None, None, None, None)
     labels = plane_labels(g_prev, g_cur, planes, config)
     valid = labels >= 0
-    r_prev = warp_planes(_response(g_prev, previous_defect, config), planes, labels)
+    prev_response = _response(g_prev, previous_defect, config)
+    if config.response == "mask" and config.previous_probability_gate > 0:
+        # crack-like evidence in the previous photo that its mask missed by a margin
+        weak = probability_response(g_prev) >= config.previous_probability_gate
+        prev_response = np.maximum(prev_response, weak.astype(np.float32))
+    r_prev = warp_planes(prev_response, planes, labels)
     r_cur = _response(g_cur, current_defect, config)
     growth = growth_mask(
         r_cur,
