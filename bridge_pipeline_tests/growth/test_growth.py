@@ -269,3 +269,26 @@ def test_growth_on_an_area_defect_is_area_not_crack_length():
     assert g.grown_length_px == pytest.approx(49, abs=1)  # the crack only
     # a 1-px-wide new crack survives: binary masks are not blurred before the threshold
     assert g.crack_mask[20, 10:60].all()
+
+
+def test_previous_probability_gate_keeps_a_crack_missed_then_out_of_growth(tex, monkeypatch):
+    from bridge_pipeline.growth import stage
+
+    # the previous photo shows the long crack, but its mask only had the short part
+    _, cur, m_prev, m_cur = _photos(tex, PREV, CUR)
+    _, prev_img_long, _, _ = _photos(tex, CUR, PREV)  # the long crack seen from PREV
+    seen = {}
+
+    def fake_probability(gray):
+        seen["calls"] = seen.get("calls", 0) + 1
+        return (gray < np.percentile(gray, 2)).astype(np.float32) * 0.5  # darkest pixels
+
+    monkeypatch.setattr(stage, "probability_response", fake_probability)
+    off = compare_pair(prev_img_long, cur, GrowthConfig(),
+                       previous_defect=m_prev, current_defect=m_cur)  # fmt: skip
+    assert "calls" not in seen  # gate 0: no probability map
+    on = compare_pair(prev_img_long, cur, GrowthConfig(previous_probability_gate=0.3),
+                      previous_defect=m_prev, current_defect=m_cur)  # fmt: skip
+    assert seen["calls"] == 1
+    assert off.growth.grown_length_px > 40
+    assert on.growth.grown_length_px < 0.5 * off.growth.grown_length_px
