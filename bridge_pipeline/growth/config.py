@@ -71,7 +71,9 @@ class GrowthConfig(HashedConfig):
         With ``response="mask"``: previous-photo pixels whose crack probability (the
         default detector's) reaches this count as crack at the earlier date too, so a
         crack the detector missed then by a small margin is not reported as growth.
-        0 disables it (and skips the probability map).
+        0 disables it (and skips the probability map). The default 0.3 removed 44 % of
+        the reported crack growth on the bench's close flight, none of it true growth
+        (docs/growth.md).
     tolerance_px : int
         The aligned previous response is dilated by this radius (px) before it is
         subtracted: it absorbs the residual misalignment and the widening of an existing
@@ -112,7 +114,7 @@ class GrowthConfig(HashedConfig):
     ncc_block_px: int = 48
     min_block_ncc: float = 0.3
     response: Literal["mask", "probability", "blackhat"] = "mask"
-    previous_probability_gate: float = 0.0
+    previous_probability_gate: float = 0.3
     tolerance_px: int = 3
     blur_sigma_px: float = 1.0
     threshold: float = 0.5

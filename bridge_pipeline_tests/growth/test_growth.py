@@ -284,7 +284,7 @@ def test_previous_probability_gate_keeps_a_crack_missed_then_out_of_growth(tex, 
         return (gray < np.percentile(gray, 2)).astype(np.float32) * 0.5  # darkest pixels
 
     monkeypatch.setattr(stage, "probability_response", fake_probability)
-    off = compare_pair(prev_img_long, cur, GrowthConfig(),
+    off = compare_pair(prev_img_long, cur, GrowthConfig(previous_probability_gate=0.0),
                        previous_defect=m_prev, current_defect=m_cur)  # fmt: skip
     assert "calls" not in seen  # gate 0: no probability map
     on = compare_pair(prev_img_long, cur, GrowthConfig(previous_probability_gate=0.3),
