@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import sys
@@ -55,6 +54,7 @@ from bridge_pipeline.reconstruction import (  # noqa: E402
     load_sparse_model,
     run_sparse,
 )
+from bridge_pipeline.reconstruction.coregister import rotation_angle_deg  # noqa: E402
 
 
 def shared_data() -> Path:
@@ -75,10 +75,6 @@ def read_strecha_camera(path: Path) -> dict:
         "width": width,
         "height": height,
     }
-
-
-def rotation_angle_deg(r: np.ndarray) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))))
 
 
 def score_against_gt(stage_dir: Path, gt: dict[str, dict]) -> dict:

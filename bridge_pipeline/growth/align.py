@@ -174,8 +174,7 @@ def align_images(
     src, dst, base, failed = _matched(previous_gray, current_gray, config, model, features)
     if failed is not None:
         return failed
-    fit, _ = _fit(src, dst, current_gray.shape, config, model, base)
-    return fit
+    return _fit(src, dst, current_gray.shape, config, model, base)
 
 
 def _matched(previous_gray, current_gray, config, model, features):
@@ -208,9 +207,8 @@ def _fit(
     model: str,
     base: dict[str, Any],
     min_support: float | None = None,
-) -> tuple[Alignment, np.ndarray]:
-    """One RANSAC fit of ``model`` to the matches; the Alignment and its inlier flags."""
-    none = np.zeros(len(src), bool)
+) -> Alignment:
+    """One RANSAC fit of ``model`` to the matches, checked (``ok`` False with the reason)."""
     if model == "homography":
         matrix, inl = cv2.findHomography(
             src, dst, cv2.USAC_MAGSAC, config.ransac_px, maxIters=10000, confidence=0.9999
@@ -227,7 +225,7 @@ def _fit(
         )
         matrix = None if a is None else np.vstack([a, [0.0, 0.0, 1.0]])
     if matrix is None or inl is None or not np.isfinite(matrix).all():
-        return Alignment(False, "RANSAC found no consistent transform", matrix=None, **base), none
+        return Alignment(False, "RANSAC found no consistent transform", matrix=None, **base)
     inl = inl.ravel().astype(bool)
     res = np.linalg.norm(_transfer(matrix, src[inl]) - dst[inl], axis=1)
     h, w = shape
@@ -263,8 +261,8 @@ def _fit(
     elif not 0.1 < abs(det) < 10.0:
         reason = f"degenerate transform (scale change x{abs(det) ** 0.5:.2f})"
     if reason:
-        return dataclasses.replace(fit, ok=False, reason=reason), inl
-    return fit, inl
+        return dataclasses.replace(fit, ok=False, reason=reason)
+    return fit
 
 
 def align_planes(
@@ -294,18 +292,19 @@ def align_planes(
     if failed is not None:
         return [failed]
     need = max(config.min_inliers, 4)
-    first, _ = _fit(src, dst, current_gray.shape, config, model, base)
-    planes = [first]
-    if not first.ok:
+    planes = [_fit(src, dst, current_gray.shape, config, model, base)]
+    if not planes[0].ok:
         return planes
     left = np.ones(len(src), bool)
     while len(planes) < config.max_planes:
-        for p in planes:
-            left &= np.linalg.norm(_transfer(p.matrix, src) - dst, axis=1) > 2 * config.ransac_px
+        # the matches the newest transform explains leave the pool
+        left &= (
+            np.linalg.norm(_transfer(planes[-1].matrix, src) - dst, axis=1) > 2 * config.ransac_px
+        )
         if left.sum() < need:
             break
         sub = dict(base, n_matches=int(left.sum()))
-        fit, _ = _fit(
+        fit = _fit(
             src[left], dst[left], current_gray.shape, config, model, sub,
             min_support=config.min_plane_support_fraction,
         )  # fmt: skip

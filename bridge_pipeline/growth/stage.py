@@ -191,6 +191,9 @@ class PairComparison:
         Every transform fitted (``alignment`` first); empty when the pair did not align.
     plane_labels : ndarray, shape (H, W), int8, or None
         Index into ``planes`` under which each pixel was compared, -1 where it was not.
+    previous_probability : ndarray, shape (H', W'), float32, or None
+        The previous photo's crack probability, when the comparison used it (unwarped:
+        a later pair with the same previous photo can reuse it).
     """
 
     alignment: Alignment
@@ -200,6 +203,7 @@ class PairComparison:
     previous_defect_aligned: np.ndarray | None
     planes: tuple[Alignment, ...] = ()
     plane_labels: np.ndarray | None = None
+    previous_probability: np.ndarray | None = None
 
     @property
     def compared_fraction(self) -> float:
@@ -225,6 +229,7 @@ def compare_pair(
     current_defect: np.ndarray | None = None,
     features: tuple | None = None,
     current_area_defect: np.ndarray | None = None,
+    previous_probability: np.ndarray | None = None,
 ) -> PairComparison:
     """Align a previous photo to a current one and find the growth between them.
 
@@ -241,6 +246,9 @@ def compare_pair(
         not crack length (:func:`area_defect_mask`).
     features : tuple, optional
         Precomputed ``(sift_features(previous), sift_features(current))``.
+    previous_probability : ndarray, shape (H', W'), float32, optional
+        Precomputed crack probability of the previous photo (``response="probability"``
+        or the previous-probability gate); the comparison keeps the one it used.
 
     Returns
     -------
@@ -260,10 +268,16 @@ def compare_pair(
         return PairComparison(alignment, None, None, None, None)
     labels = plane_labels(g_prev, g_cur, planes, config)
     valid = labels >= 0
-    prev_response = _response(g_prev, previous_defect, config)
-    if config.response == "mask" and config.previous_probability_gate > 0:
+    gate = config.response == "mask" and config.previous_probability_gate > 0
+    if previous_probability is None and (gate or config.response == "probability"):
+        previous_probability = probability_response(g_prev)
+    if config.response == "probability":
+        prev_response = previous_probability
+    else:
+        prev_response = _response(g_prev, previous_defect, config)
+    if gate:
         # crack-like evidence in the previous photo that its mask missed by a margin
-        weak = probability_response(g_prev) >= config.previous_probability_gate
+        weak = previous_probability >= config.previous_probability_gate
         prev_response = np.maximum(prev_response, weak.astype(np.float32))
     r_prev = warp_planes(prev_response, planes, labels)
     r_cur = _response(g_cur, current_defect, config)
@@ -287,7 +301,9 @@ def compare_pair(
             > 0
         )
     prev_bgr = warp_planes(to_bgr8(previous_image), planes, labels)
-    return PairComparison(alignment, growth, valid, prev_bgr, prev_def, tuple(planes), labels)
+    return PairComparison(
+        alignment, growth, valid, prev_bgr, prev_def, tuple(planes), labels, previous_probability
+    )
 
 
 def draw_overlay(current_image: np.ndarray, comparison: PairComparison) -> np.ndarray:
@@ -396,12 +412,13 @@ def area_defect_mask(
 ) -> np.ndarray | None:
     """Pixels of a photo's area defects: its defect-table rows whose type is not
     ``crack`` (outline filled), within the defect mask. None without rows or mask."""
-    area_rows = [r for r in rows if r.get("type") != "crack" and r.get("contour_xy_px") is not None]
     if defect_mask is None:
         return None
     out = np.zeros(shape[:2], np.uint8)
-    for r in area_rows:
-        pts = np.asarray([list(v) for v in r["contour_xy_px"]], np.int32).reshape(-1, 1, 2)
+    for r in rows:
+        if r.get("type") == "crack" or not r.get("contour_xy_px"):
+            continue
+        pts = np.asarray(r["contour_xy_px"], np.int32).reshape(-1, 1, 2)
         if len(pts) >= 3:
             cv2.fillPoly(out, [pts], 1)
     return (out > 0) & (np.asarray(defect_mask) != 0)
@@ -633,7 +650,8 @@ def run_growth(
     out_dir = Path(out_dir)
     rows: list[dict[str, Any]] = []
     regions: list[dict[str, Any]] = []
-    prev_cache: dict[str, tuple] = {}
+    # the previous photo of the last pair: its SIFT features and crack probability
+    prev_cache: dict[str, dict[str, Any]] = {}
     cur_rows = _defect_rows(cur_def)
     with atomic_dir(out_dir) as tmp:
         for sub in ("masks", "compared", "planes", "overlays"):
@@ -651,8 +669,11 @@ def run_growth(
                 prev_img = read_image(prev_dir / pair.previous_image)
                 if pair.previous_image not in prev_cache:
                     prev_cache.clear()  # pairs come in flight order: one entry is enough
-                    prev_cache[pair.previous_image] = sift_features(to_gray8(prev_img), config)
-                feats = (prev_cache[pair.previous_image], sift_features(to_gray8(cur_img), config))
+                    prev_cache[pair.previous_image] = {
+                        "features": sift_features(to_gray8(prev_img), config)
+                    }
+                cached = prev_cache[pair.previous_image]
+                feats = (cached["features"], sift_features(to_gray8(cur_img), config))
                 cur_mask = _read_mask(cur_def, name)
                 cmp = compare_pair(
                     prev_img,
@@ -666,7 +687,10 @@ def run_growth(
                         cur_mask,
                         cur_img.shape,
                     ),
+                    previous_probability=cached.get("probability"),
                 )
+                if cmp.previous_probability is not None:
+                    cached["probability"] = cmp.previous_probability
                 stem = Path(name).stem
                 if cmp.growth is None:
                     rows.append(_row(name, pair, "not_aligned", cmp.alignment.reason, config, cmp))

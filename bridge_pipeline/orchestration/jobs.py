@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from dagster import AssetKey, AssetSelection, define_asset_job
 
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
+from bridge_pipeline.orchestration.staleness import InputCheck
 
 # Materialized on demand (launchpad, backfills), not by the per-upload job: the automatic
 # element path needs the deck top and soffit in the cloud, and the CPU dense stage does
@@ -51,9 +50,6 @@ def previous_inspection_deps() -> dict[AssetKey, tuple[AssetKey, ...]]:
         AssetKey(k): tuple(AssetKey(d) for d in deps)
         for k, deps in PREVIOUS_INSPECTION_DEPS.items()
     }
-
-
-InputCheck = Callable[[InspectionKey], str | None]
 
 
 def input_checks(store: LocalArtifactStore) -> dict[AssetKey, InputCheck]:

@@ -40,6 +40,7 @@ from bridge_pipeline.orchestration.runs import in_flight_runs
 
 __all__ = [
     "INITIAL_INPUT_VERSION",
+    "InputCheck",
     "StaleAsset",
     "StaleInspection",
     "StaleScan",
@@ -50,6 +51,9 @@ __all__ = [
 ]
 
 DATA_VERSION_TAG = "dagster/data_version"
+# Why an asset's materialization of an inspection no longer matches a file a person
+# edits (not an asset), or None: see ``input_checks`` of :func:`scan_stale`.
+InputCheck = Callable[[InspectionKey], str | None]
 # Dagster's data version of an input that was never materialized in any partition.
 INITIAL_INPUT_VERSION = "INITIAL"
 
@@ -142,7 +146,7 @@ def scan_stale(
     targets: Collection[AssetKey],
     inspections: Iterable[InspectionKey] | None = None,
     previous_deps: Mapping[AssetKey, Collection[AssetKey]] | None = None,
-    input_checks: Mapping[AssetKey, Callable[[InspectionKey], str | None]] | None = None,
+    input_checks: Mapping[AssetKey, InputCheck] | None = None,
 ) -> StaleScan:
     """Find, among the inspections that have data, the assets that need to run again.
 

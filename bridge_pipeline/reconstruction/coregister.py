@@ -48,7 +48,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import math
 import sqlite3
 import time
 from collections.abc import Mapping
@@ -64,6 +63,7 @@ from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, CoregisterConf
 from bridge_pipeline.reconstruction.georef import (
     Georeference,
     Similarity,
+    principal_spread,
     residual_stats,
     weighted_similarity,
 )
@@ -426,16 +426,6 @@ def _robust_similarity(
     return sim, inliers
 
 
-def _principal_std(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Standard deviations along the principal axes (descending) and the axes (rows)."""
-    if len(xyz) < 2:
-        return np.zeros(3), np.eye(3)
-    centred = xyz - xyz.mean(axis=0)
-    _, s, vt = np.linalg.svd(centred, full_matrices=False)
-    s = np.concatenate([s, np.zeros(3 - len(s))]) / math.sqrt(len(xyz))
-    return s, vt
-
-
 def rotation_angle_deg(rotation: np.ndarray) -> float:
     """Angle of a rotation matrix, degrees."""
     c = (float(np.trace(rotation)) - 1.0) / 2.0
@@ -528,9 +518,9 @@ def estimate_coregistration(
     n_used = int((per_pair >= config.min_pair_inliers).sum())
     res = np.linalg.norm(sim.apply(src[inl]) - tgt[inl], axis=1)
     rms = float(np.sqrt(np.mean(res**2))) if len(res) else float("nan")
-    spread, _ = _principal_std(src[inl])
+    spread = principal_spread(src[inl])
     centres = np.array([f.centre_local for f in feat_a.values()])
-    cam_spread = float(_principal_std(centres)[0][0])
+    cam_spread = principal_spread(centres)[0]
     inlier_pids = {a for (a, _), ok in zip(keys, inl, strict=True) if ok}
     n_img = sum(bool(inlier_pids.intersection(f.point3d_ids.tolist())) for f in feat_a.values())
     centroid = centres.mean(axis=0)
@@ -581,7 +571,7 @@ def estimate_coregistration(
         n_inliers=n_inl,
         residual_rms_m=rms,
         residual_median_m=float(np.median(res)) if len(res) else None,
-        inlier_spread_m=(float(spread[0]), float(spread[1]), float(spread[2])),
+        inlier_spread_m=spread,
         camera_spread_m=cam_spread,
         images_with_inliers=int(n_img),
         correction=sim,

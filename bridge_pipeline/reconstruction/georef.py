@@ -34,6 +34,7 @@ __all__ = [
     "Similarity",
     "fit_control",
     "georeference_reconstruction",
+    "principal_spread",
     "residual_stats",
     "weighted_similarity",
 ]
@@ -210,7 +211,8 @@ class ControlFit:
     message: str = ""
 
 
-def _spread(xyz: np.ndarray) -> tuple[float, float, float]:
+def principal_spread(xyz: np.ndarray) -> tuple[float, float, float]:
+    """Standard deviations of points along their principal axes, descending (m)."""
     if len(xyz) < 2:
         return (0.0, 0.0, 0.0)
     s = np.linalg.svd(xyz - xyz.mean(axis=0), compute_uv=False) / np.sqrt(len(xyz))
@@ -354,7 +356,7 @@ def fit_control(
     else:
         ctrl = np.vstack([gps[inliers], gcp_t])
         res = np.vstack([sim.apply(cam[inliers]) - gps[inliers], sim.apply(gcp_s) - gcp_t])
-    spread = _spread(ctrl)
+    spread = principal_spread(ctrl)
     return ControlFit(
         local_from_sfm=sim,
         method=method,

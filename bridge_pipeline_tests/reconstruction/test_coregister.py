@@ -23,7 +23,6 @@ from bridge_pipeline.reconstruction import (
     Georeference,
     Similarity,
     SparseConfig,
-    SparseResult,
     load_sparse_model,
     read_sparse_result,
 )
@@ -33,6 +32,7 @@ from bridge_pipeline.reconstruction.coregister import (
     estimate_coregistration,
     rotation_angle_deg,
 )
+from bridge_pipeline_tests.reconstruction.results import make_result
 
 EPSG = 32613
 BASE_CRS = np.array([492850.0, 4492720.0, 1500.0])  # world point (0, 0, 0) in the CRS
@@ -196,15 +196,13 @@ def write_inspection(
         tilt_uncertainty_deg=1.5,
     )
     (stage / "georeference.json").write_text(json.dumps(geo.to_dict(), indent=2))
-    result = SparseResult(
+    result = make_result(
         n_images=len(names),
         n_registered=len(names),
         n_points3d=rec.num_points3D(),
         mean_reprojection_error_px=0.4,
         mean_track_length=float(rec.compute_mean_track_length()),
-        georeferenced=True,
         georeference_method=method,
-        message="",
         epsg=EPSG,
         scale=1.0,
         n_images_with_gps=len(names),
@@ -212,23 +210,9 @@ def write_inspection(
         gps_n_outliers=0,
         gps_rms_horizontal_m=rms_h,
         gps_rms_vertical_m=rms_v,
-        gcp_n_given=0,
-        gcp_n_used=0,
-        gcp_rms_horizontal_m=None,
-        gcp_rms_vertical_m=None,
-        gcp_max_check_error_m=None,
         control_spread_m=(8.0, 0.5, 0.3),
         tilt_uncertainty_deg=1.5,
         model_sizes=(len(names),),
-        left_out=(),
-        pairing="spatial",
-        mapper="incremental",
-        known_camera=False,
-        cameras=(),
-        timings_s={},
-        config_name="default",
-        config_hash="0" * 12,
-        files={},
     )
     (stage / "summary.json").write_text(json.dumps(result.to_dict(), indent=2))
     return stage
