@@ -13,8 +13,11 @@ assets make them, in a child process so that its peak memory is its own):
   working-resolution pixels, median over a grid of rays of every camera), median
   distance from the cleaned points to the true surface (floor <= 2 x GSD), share of
   points farther than 10 x GSD (floor < 2 %), completeness (share of the truth's surface
-  sample with a dense point within 2 x GSD; floor >= 90 %) over all surfaces and over the
-  bridge structure alone (LAS class 17), CPU seconds per image and per megapixel (depth
+  sample with a dense point within 2 x GSD; floor >= 90 %) over all surfaces, over the
+  bridge structure alone (LAS class 17), and over the bridge surface the flight sees
+  (the floor's "visible" surface: points in the frame of at least two cameras and not
+  occluded, ray-cast against the true meshes; ``seen`` is that share of the bridge's
+  surface), CPU seconds per image and per megapixel (depth
   maps + fusion, all threads), the 12 MP equivalent (floor <= 40 core-seconds), and the
   child's peak resident memory (floor <= 8 GB for 50 images).
 - Strecha fountain-P11 (``../shared/data/sfm/strecha``; no GPS, so the cloud stays in the
@@ -22,7 +25,8 @@ assets make them, in a child process so that its peak memory is its own):
   rendered views (``--figures`` copies them, e.g. to ``docs/img``).
 
     .venv/bin/python bench/bench_dense.py [--only synthetic,fountain] [--sizes 30,50]
-        [--preset default] [--max-image-size PX] [--num-neighbours N] [--truth-poses]
+        [--preset default] [--max-image-size PX] [--num-neighbours N] [--set FIELD=VALUE]
+        [--truth-poses | --only-truth-poses]
         [--work-dir DIR] [--figures docs/img] [--json rows.json]
 
 Expect minutes per row on 2 cores (the sparse stage dominates the first run).
@@ -229,6 +233,30 @@ def synthetic_gsd_m(upload: Path, focal_px: float, scene=None) -> float:
     return float(np.median(np.concatenate(depths)) / focal_px)
 
 
+def views_seeing(points: np.ndarray, upload: Path, scene) -> np.ndarray:
+    """How many of the flight's cameras see each point (in the frame, not occluded)."""
+    import open3d as o3d
+
+    meta = json.loads((upload / "_truth" / "truth.json").read_text())
+    cams = json.loads((upload / "_truth" / "cameras.json").read_text())
+    f, cx, cy, _ = meta["camera"]["params"]
+    w, h = meta["camera"]["width"], meta["camera"]["height"]
+    count = np.zeros(len(points), int)
+    for cam in cams:
+        r = np.array(cam["cam_from_world"]["rotation_matrix"]).reshape(3, 3)
+        c = np.array(cam["projection_center_world_m"])
+        pc = (points - c) @ r.T
+        z = np.where(pc[:, 2] > 0.1, pc[:, 2], np.inf)
+        u, v = f * pc[:, 0] / z + cx, f * pc[:, 1] / z + cy
+        idx = np.flatnonzero(np.isfinite(z) & (u >= 0) & (u < w) & (v >= 0) & (v < h))
+        d = points[idx] - c
+        dist = np.linalg.norm(d, axis=1)
+        rays = np.hstack([np.tile(c, (len(d), 1)), d / dist[:, None]]).astype(np.float32)
+        t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        count[idx[np.abs(t_hit - dist) < 0.02]] += 1
+    return count
+
+
 def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -> dict:
     import open3d as o3d
     import pycolmap
@@ -257,6 +285,7 @@ def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     nn = np.asarray(pcd_gt.compute_point_cloud_distance(pcd))
     bridge = sample["class_code"] == 17
+    seen = views_seeing(gt, upload, scene) >= 2
     return {
         "gsd_mm": 1000 * gsd_m,
         "median_dist_mm": float(1000 * np.median(dist)),
@@ -265,6 +294,8 @@ def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -
         "complete_all_pct": float(100 * np.mean(nn <= 2 * gsd_m)),
         "complete_bridge_pct": float(100 * np.mean(nn[bridge] <= 2 * gsd_m)),
         "complete_bridge_5gsd_pct": float(100 * np.mean(nn[bridge] <= 5 * gsd_m)),
+        "seen_bridge_pct": float(100 * np.mean(seen[bridge])),
+        "complete_seen_bridge_pct": float(100 * np.mean(nn[bridge & seen] <= 2 * gsd_m)),
         "align_scale": s,
     }
 
@@ -279,6 +310,8 @@ def _row(label: str, res: dict) -> dict:
         "depth_maps": d["n_depth_maps"],
         "size_px": "x".join(str(v) for v in d["image_size_px"]),
         "valid_px_pct": 100 * d["valid_depth_fraction"],
+        "planes": d.get("planes", {}).get("n_planes", "-"),
+        "plane_px_pct": 100 * d.get("planes", {}).get("plane_share", 0.0),
         "fused": d["n_points"],
         "points": c["n_points"],
         "density_m2": c["density_pts_per_m2"],
@@ -307,6 +340,16 @@ def main() -> int:
     ap.add_argument(
         "--truth-poses", action="store_true", help="synthetic: also run on the true poses"
     )
+    ap.add_argument(
+        "--only-truth-poses", action="store_true", help="synthetic: run on the true poses only"
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a DenseConfig field (JSON value), repeatable",
+    )
     args = ap.parse_args()
     if args.child:
         sparse, images, out, cfg = args.child
@@ -321,6 +364,9 @@ def main() -> int:
         }.items()
         if v is not None
     }
+    for item in args.set:
+        field, _, value = item.partition("=")
+        overrides[field] = json.loads(value)
     config = DENSE_PRESETS[args.preset].replace(name=f"bench-{args.preset}", **overrides)
     only = {s.strip() for s in args.only.split(",") if s.strip()}
     rows: list[dict] = Rows()
@@ -330,14 +376,14 @@ def main() -> int:
         for n in (int(v) for v in args.sizes.split(",")):
             base = work / f"synthetic-{n}"
             upload, sparse_est = prepare_synthetic(n, base)
-            variants = [("estimated poses", sparse_est)]
-            if args.truth_poses:
+            variants = [] if args.only_truth_poses else [("estimated poses", sparse_est)]
+            if args.truth_poses or args.only_truth_poses:
                 variants.append(
                     ("true poses", truth_posed_sparse(sparse_est, upload, base / "sparse-truth"))
                 )
             for k, (label, sparse) in enumerate(variants):
                 print(f"... synthetic {n} ({label}): dense", flush=True)
-                out = base / f"out-{k}"
+                out = base / ("out-1" if label == "true poses" else "out-0")
                 res = run_child(sparse, upload, out, config)
                 row = {"poses": label, **_row(f"synthetic-{n}", res)}
                 if "error" not in res:

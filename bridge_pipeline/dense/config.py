@@ -63,6 +63,44 @@ class DenseConfig(HashedConfig):
         Cap on the disparity search range of one pair (the cost grows with it).
     pair_consistency : float
         Relative depth difference within which two pairs must agree.
+    planes : bool
+        CPU method: after the semi-global depth maps, find the scene's bounded planes in
+        them (:func:`~bridge_pipeline.dense.planes.detect_planes`) and sweep those planes
+        in every view (:func:`~bridge_pipeline.dense.planes.plane_sweep_depth`); a pixel a
+        plane explains takes the plane's depth and normal, the others keep the semi-global
+        depth. Wide baselines foreshorten a face differently in two photos, which square
+        matching windows do not survive; a plane's homography does.
+    plane_voxel_gsd, plane_distance_gsd, plane_margin_gsd : float
+        Plane detection, in ground sampling distances (median sparse-point depth / focal
+        length at the working resolution): points thinned to one per voxel of this size,
+        RANSAC inlier distance, margin around a patch's rectangle.
+    plane_min_support : int
+        A plane patch needs at least this many thinned points.
+    max_planes : int
+        At most this many plane patches (largest first).
+    plane_window_px : int
+        NCC window of the sweep (odd), at the scoring scale.
+    plane_min_ncc : float
+        A pixel takes its best plane only when that plane's score reaches this.
+    plane_min_views : int
+        A pixel's score for a plane is the mean NCC of its best this-many neighbours.
+    plane_iterations : int
+        Rounds of plane detection and sweep; each round finds the planes again in the
+        maps the previous one wrote, which reach further along each face.
+    plane_num_neighbours : int
+        Neighbours per image in the sweep. They are chosen like the semi-global ones
+        (shared points, triangulation angle) but without the baseline condition: a plane's
+        homography needs no rectification, so photos taken one behind the other (under
+        the deck, along the axis) pair up too.
+    plane_max_view_angle_deg : float
+        A sweep neighbour's optical axis must be within this angle of the reference's.
+    plane_interior_px : int
+        A pixel keeps its plane only if all pixels within this radius (at the scoring
+        scale) took the same plane: a window straddling a face's edge scores the edge and
+        would otherwise extend the face past it.
+    plane_score_scale : float
+        Planes are scored on images resized by this factor (0.5: a quarter of the
+        pixels); depths are then computed at full size from the winning plane.
     fusion_min_num_pixels : int
         A fused point needs at least this many consistent depth-map pixels (views).
     fusion_max_reproj_error_px : float
@@ -118,7 +156,21 @@ class DenseConfig(HashedConfig):
     sgbm_speckle_window_px: int = 0
     max_disparities_px: int = 256
     pair_consistency: float = 0.01
-    fusion_min_num_pixels: int = 3
+    planes: bool = True
+    plane_voxel_gsd: float = 5.0
+    plane_distance_gsd: float = 3.0
+    plane_margin_gsd: float = 50.0
+    plane_min_support: int = 100
+    max_planes: int = 200
+    plane_window_px: int = 5
+    plane_min_ncc: float = 0.6
+    plane_min_views: int = 2
+    plane_iterations: int = 2
+    plane_num_neighbours: int = 6
+    plane_max_view_angle_deg: float = 60.0
+    plane_score_scale: float = 0.5
+    plane_interior_px: int = 1
+    fusion_min_num_pixels: int = 2
     fusion_max_reproj_error_px: float = 2.0
     fusion_max_depth_error: float = 0.01
     fusion_max_normal_error_deg: float = 20.0
@@ -150,9 +202,23 @@ class DenseConfig(HashedConfig):
                 "need 0 < min_triangulation_angle_deg < max_triangulation_angle_deg, got "
                 f"{self.min_triangulation_angle_deg} and {self.max_triangulation_angle_deg}"
             )
+        if self.plane_window_px < 3 or self.plane_window_px % 2 == 0:
+            raise ValueError(f"plane_window_px must be odd and >= 3, got {self.plane_window_px}")
+        if not 0.1 <= self.plane_score_scale <= 1.0:
+            raise ValueError(f"plane_score_scale must be in [0.1, 1], got {self.plane_score_scale}")
+        if not -1.0 < self.plane_min_ncc < 1.0:
+            raise ValueError(f"plane_min_ncc must be in (-1, 1), got {self.plane_min_ncc}")
         if self.max_disparities_px < 16:
             raise ValueError(f"max_disparities_px must be >= 16, got {self.max_disparities_px}")
-        for field in ("pair_consistency", "depth_margin", "distance_factor", "ground_band_m"):
+        for field in (
+            "pair_consistency",
+            "depth_margin",
+            "distance_factor",
+            "ground_band_m",
+            "plane_voxel_gsd",
+            "plane_distance_gsd",
+            "plane_margin_gsd",
+        ):
             if not getattr(self, field) > 0:
                 raise ValueError(f"{field} must be > 0, got {getattr(self, field)!r}")
         for field in ("density_radius_m", "distance_max_m"):
@@ -162,13 +228,22 @@ class DenseConfig(HashedConfig):
 
 
 DENSE_PRESETS: dict[str, DenseConfig] = {
-    # 1600 px working resolution, four stereo pairs per image.
+    # 1600 px working resolution, four stereo pairs and six sweep neighbours per image,
+    # two rounds of planes.
     "default": DenseConfig(),
-    # Previews and CI: 800 px, one pair per image (no pair check; fusion still checks views).
-    "fast": DenseConfig(name="fast", max_image_size_px=800, num_neighbours=1),
-    # More complete clouds from sparse flights: six pairs per image, points seen in two
-    # views (synthetic sample: bridge completeness 5 % -> 12 %, about 1.6x the CPU time).
-    "complete": DenseConfig(name="complete", num_neighbours=6, fusion_min_num_pixels=2),
+    # Previews and CI: 800 px, one pair per image (no pair check), two sweep neighbours,
+    # one round of planes.
+    "fast": DenseConfig(
+        name="fast",
+        max_image_size_px=800,
+        num_neighbours=1,
+        plane_num_neighbours=2,
+        plane_iterations=1,
+    ),
+    # Sparse flights: more pairs and sweep neighbours, a third round of planes (slower).
+    "complete": DenseConfig(
+        name="complete", num_neighbours=6, plane_num_neighbours=8, plane_iterations=3
+    ),
     # Finer clouds for crack mapping: 3200 px, three pairs.
     "fine": DenseConfig(name="fine", max_image_size_px=3200, num_neighbours=3),
 }

@@ -41,7 +41,6 @@ import logging
 import os
 import shutil
 import time
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -56,10 +55,12 @@ from bridge_pipeline.dense.depth import (
     PinholeView,
     depth_from_pair,
     normals_from_depth,
+    read_colmap_array,
     write_colmap_array,
 )
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
+from bridge_pipeline.dense.planes import detect_planes, plane_sweep_depth
 from bridge_pipeline.reconstruction.colmap import colmap_log
 from bridge_pipeline.reconstruction.model import load_sparse_model
 
@@ -121,6 +122,10 @@ class DenseResult:
         ``cpu_per_image_s`` / ``cpu_per_megapixel_s`` for the depth maps plus fusion.
     files : dict
         Paths relative to the stage folder.
+    planes : dict
+        The plane step of the CPU method (``config.planes``): ``gsd_m``, ``n_planes``,
+        ``plane_share`` (mean share of pixels that took a plane's depth) and the planes
+        (normal, offset, centre, extent, support, rms); empty when it did not run.
     """
 
     config_name: str
@@ -136,6 +141,7 @@ class DenseResult:
     neighbours: dict[str, list[dict[str, Any]]]
     timings_s: dict[str, float]
     files: dict[str, str]
+    planes: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -231,10 +237,13 @@ def _combine(depths: list[np.ndarray], rel_tol: float) -> np.ndarray:
         return depths[0]
     stack = np.stack(depths)
     valid = stack > 0
-    masked = np.where(valid, stack, np.nan)
-    with warnings.catch_warnings():  # all-NaN pixels (no pair matched) are expected
-        warnings.simplefilter("ignore", RuntimeWarning)
-        med = np.nanmedian(masked, axis=0)
+    # median of the valid values per pixel: sort with the invalid ones last
+    ordered = np.sort(np.where(valid, stack, np.inf), axis=0)
+    n = valid.sum(axis=0)
+    lo = np.take_along_axis(ordered, np.maximum(n - 1, 0)[None] // 2, axis=0)[0]
+    hi = np.take_along_axis(ordered, (n // 2)[None], axis=0)[0]
+    with np.errstate(invalid="ignore"):
+        med = np.where(n > 0, 0.5 * (lo + hi), 0.0)
     agree = valid & (np.abs(stack - med[None]) <= rel_tol * med[None])
     n_agree = agree.sum(axis=0)
     mean = np.where(agree, stack, 0.0).sum(axis=0) / np.maximum(n_agree, 1)
@@ -255,8 +264,12 @@ def _cpu_depth_maps(
     rec: pycolmap.Reconstruction,
     neighbours: Mapping[str, list[Neighbour]],
     config: DenseConfig,
-) -> dict[str, float]:
-    """Depth and normal maps of every image with neighbours; returns valid-pixel shares."""
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """Depth and normal maps of every image with neighbours.
+
+    Returns the valid-pixel share per image and a summary of the plane step (empty when
+    ``config.planes`` is off).
+    """
     by_name = {rec.image(i).name: i for i in rec.reg_image_ids()}
     gray_cache: dict[str, np.ndarray] = {}
 
@@ -271,11 +284,14 @@ def _cpu_depth_maps(
         return gray_cache[name]
 
     shares: dict[str, float] = {}
+    samples: list[np.ndarray] = []  # thinned back-projected points, for the planes
+    ranges: dict[str, tuple[float, float]] = {}
     todo = [n for n in sorted(neighbours) if neighbours[n]]
     for k, name in enumerate(todo, start=1):
         ref_id = by_name[name]
         ref = _view(rec, ref_id)
         ref_depths = _point_depths(rec, ref_id)
+        ranges[name] = _depth_range(list(ref_depths.values()), config.depth_margin)
         pair_depths = []
         for nb in neighbours[name]:
             src_id = by_name[nb.name]
@@ -284,19 +300,18 @@ def _cpu_depth_maps(
             near, far = _depth_range([ref_depths[i] for i in shared], config.depth_margin)
             if not far > near > 0:
                 continue
-            pair_depths.append(
-                depth_from_pair(
-                    gray(name),
-                    gray(nb.name),
-                    ref,
-                    _view(rec, src_id),
-                    (near, far),
-                    block_size_px=config.sgbm_block_size_px,
-                    uniqueness_pct=config.sgbm_uniqueness_pct,
-                    max_disparities_px=config.max_disparities_px,
-                    speckle_window_px=config.sgbm_speckle_window_px,
-                )
+            pair = depth_from_pair(
+                gray(name),
+                gray(nb.name),
+                ref,
+                _view(rec, src_id),
+                (near, far),
+                block_size_px=config.sgbm_block_size_px,
+                uniqueness_pct=config.sgbm_uniqueness_pct,
+                max_disparities_px=config.max_disparities_px,
+                speckle_window_px=config.sgbm_speckle_window_px,
             )
+            pair_depths.append(pair)
         depth = (
             _combine(pair_depths, config.pair_consistency)
             if pair_depths
@@ -304,15 +319,136 @@ def _cpu_depth_maps(
         )
         normals = normals_from_depth(depth, ref.K)
         depth[~np.any(normals != 0, axis=-1)] = 0.0
-        for path, arr in (
-            (depth_map_path(ws, name), depth),
-            (normal_map_path(ws, name), normals),
-        ):
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_colmap_array(path, arr)
+        _write_maps(ws, name, depth, normals)
         shares[name] = float(np.mean(depth > 0))
+        if config.planes:
+            samples.append(_back_project(depth, ref, step=4))
         log.info("depth map %d/%d %s: %.0f%% of pixels", k, len(todo), name, 100 * shares[name])
-    return shares
+    if not config.planes:
+        return shares, {}
+    return _plane_pass(ws, rec, config, samples, ranges, gray, shares)
+
+
+def _write_maps(ws: Path, name: str, depth: np.ndarray, normals: np.ndarray) -> None:
+    for path, arr in ((depth_map_path(ws, name), depth), (normal_map_path(ws, name), normals)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_colmap_array(path, arr)
+
+
+def _back_project(depth: np.ndarray, view: PinholeView, *, step: int) -> np.ndarray:
+    """Model-frame points of every ``step``-th pixel (both ways) with a depth."""
+    sub = depth[::step, ::step]
+    ys, xs = np.nonzero(sub > 0)
+    uv1 = np.stack([xs * step, ys * step, np.ones_like(xs)], axis=-1).astype(float)
+    cam = (uv1 @ np.linalg.inv(view.K).T) * sub[ys, xs][:, None]
+    return (cam - view.t) @ view.R
+
+
+def _gsd_m(rec: pycolmap.Reconstruction) -> float:
+    """Median sparse-point depth / focal length (pixels) over the images: metres/pixel."""
+    values = []
+    for image_id in rec.reg_image_ids():
+        z = list(_point_depths(rec, image_id).values())
+        if z:
+            cam = rec.camera(rec.image(image_id).camera_id)
+            values.append(float(np.median(z)) / float(cam.mean_focal_length()))
+    return float(np.median(values)) if values else 0.0
+
+
+def _plane_pass(
+    ws: Path,
+    rec: pycolmap.Reconstruction,
+    config: DenseConfig,
+    samples: list[np.ndarray],
+    ranges: Mapping[str, tuple[float, float]],
+    gray,
+    shares: dict[str, float],
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """Planes from the first depth maps, swept in every view; rewrites the maps.
+
+    With ``plane_iterations`` > 1 the planes are found again in the rewritten maps (which
+    reach further along each face) and swept again.
+    """
+    by_name = {rec.image(i).name: i for i in rec.reg_image_ids()}
+    gsd = _gsd_m(rec)
+    summary: dict[str, Any] = {"gsd_m": gsd, "n_planes": 0, "plane_share": 0.0}
+    if gsd <= 0:
+        return shares, summary
+    sweep_neighbours = select_neighbours(
+        rec,
+        num_neighbours=config.plane_num_neighbours,
+        min_shared_points=config.min_shared_points,
+        min_angle_deg=config.min_triangulation_angle_deg,
+        max_angle_deg=config.max_triangulation_angle_deg,
+        best_angle_deg=config.best_triangulation_angle_deg,
+        max_view_angle_deg=config.plane_max_view_angle_deg,
+        min_baseline_axis_angle_deg=0.0,
+    )
+    todo = [n for n in sorted(sweep_neighbours) if sweep_neighbours[n]]
+    on_plane: dict[str, np.ndarray] = {}
+    for iteration in range(config.plane_iterations):
+        points = np.concatenate(samples) if samples else np.zeros((0, 3))
+        planes = detect_planes(
+            points,
+            voxel_m=config.plane_voxel_gsd * gsd,
+            distance_m=config.plane_distance_gsd * gsd,
+            min_support=config.plane_min_support,
+            max_planes=config.max_planes,
+            margin_m=config.plane_margin_gsd * gsd,
+            seed=config.seed,
+        )
+        summary["n_planes"] = len(planes)
+        summary["planes"] = [p.to_dict() for p in planes]
+        if not planes:
+            break
+        samples = []
+        for k, name in enumerate(todo, start=1):
+            ref = _view(rec, by_name[name])
+            near, far = ranges.get(name) or _depth_range(
+                list(_point_depths(rec, by_name[name]).values()), config.depth_margin
+            )
+            if not far > near > 0:
+                continue
+            sources = [
+                (gray(nb.name), _view(rec, by_name[nb.name])) for nb in sweep_neighbours[name]
+            ]
+            swept = plane_sweep_depth(
+                gray(name),
+                ref,
+                sources,
+                planes,
+                (near, far),
+                window_px=config.plane_window_px,
+                min_ncc=config.plane_min_ncc,
+                min_views=config.plane_min_views,
+                score_scale=config.plane_score_scale,
+                interior_px=config.plane_interior_px,
+            )
+            won = swept.depth > 0
+            if depth_map_path(ws, name).is_file():
+                depth = np.array(read_colmap_array(depth_map_path(ws, name)))
+                normals = np.array(read_colmap_array(normal_map_path(ws, name)))
+            else:  # no semi-global neighbour, but sweep neighbours
+                depth = np.zeros((ref.height, ref.width), np.float32)
+                normals = np.zeros((ref.height, ref.width, 3), np.float32)
+            depth[won] = swept.depth[won]
+            normals[won] = swept.normals[won]
+            _write_maps(ws, name, depth, normals)
+            shares[name] = float(np.mean(depth > 0))
+            on_plane[name] = on_plane.get(name, np.zeros_like(won)) | won
+            samples.append(_back_project(depth, ref, step=4))
+            log.info(
+                "plane sweep %d, %d/%d %s: %.0f%% of pixels on a plane, %.0f%% with a depth",
+                iteration + 1,
+                k,
+                len(todo),
+                name,
+                100 * float(np.mean(on_plane[name])),
+                100 * shares[name],
+            )
+    if on_plane:
+        summary["plane_share"] = float(np.mean([np.mean(m) for m in on_plane.values()]))
+    return shares, summary
 
 
 def _cuda_depth_maps(ws: Path, config: DenseConfig) -> None:
@@ -413,8 +549,9 @@ def run_dense(
             with colmap_log(log_path):
                 _cuda_depth_maps(out_dir, config)
             shares = {n: 1.0 for n in with_nb}
+            plane_summary: dict[str, Any] = {}
         else:
-            shares = _cpu_depth_maps(out_dir, urec, neighbours, config)
+            shares, plane_summary = _cpu_depth_maps(out_dir, urec, neighbours, config)
     n_depth = sum(1 for s in shares.values() if s > 0)
     if n_depth == 0:
         raise DenseError(
@@ -422,7 +559,7 @@ def run_dense(
             "images. Likely causes: textureless or overexposed surfaces, motion blur, or "
             "a sparse model whose poses are wrong (check its reprojection error)."
         )
-    fused_list = [n for n in with_nb if shares.get(n, 0) > 0]
+    fused_list = [n for n in reg_names if shares.get(n, 0) > 0]
     _write_cfgs(out_dir, {n: neighbours[n] for n in reg_names}, fused_list)
     with clock("fusion"), colmap_log(log_path):
         fopts = pycolmap.StereoFusionOptions()
@@ -472,6 +609,7 @@ def run_dense(
         n_points=n_points,
         neighbours={n: [dataclasses.asdict(nb) for nb in neighbours[n]] for n in reg_names},
         timings_s=t,
+        planes=plane_summary,
         files={
             "fused": FUSED_FILE,
             "images": "images",

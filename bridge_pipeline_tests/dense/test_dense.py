@@ -189,6 +189,25 @@ def test_dense_points_lie_on_the_true_surface(tiny):
     assert np.mean(xyz[:, 2] < 0.05) > 0.1
 
 
+def test_planes_of_the_scene_are_found_and_take_the_pixels(tiny):
+    planes = tiny["result"].planes
+    assert planes["n_planes"] >= 2 and planes["plane_share"] > 0.3
+    normals = np.abs([p["normal"] for p in planes["planes"]])
+    # the ground (z up) and the wall (y) are among them, each fitted within millimetres
+    assert normals[:, 2].max() > 0.999 and normals[:, 1].max() > 0.999
+    assert all(p["rms_m"] < GSD_M for p in planes["planes"][:2])
+
+
+def test_without_planes_the_stage_still_runs_on_matching_alone(tiny, tmp_path):
+    out = tmp_path / "dense"
+    out.mkdir()
+    result = run_dense(tiny["sparse"], tiny["images"], out, CONFIG.replace(planes=False))
+    assert result.planes == {}
+    assert result.n_points > 1000
+    xyz, _, _ = read_ply(out / "fused.ply")
+    assert np.median(scene.distance_to_surface(xyz)) < 0.5 * GSD_M
+
+
 def test_depth_maps_are_kept_in_colmap_format(tiny):
     for name in ["IMG_00.png", "IMG_04.png"]:
         depth = read_colmap_array(depth_map_path(tiny["dense"], name))

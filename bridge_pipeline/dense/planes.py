@@ -1,0 +1,422 @@
+"""Piecewise-planar depth: the bridge's planar faces found once, then swept in every view.
+
+Concrete bridges are mostly planes (deck top and soffit, girder webs and flanges, pier
+walls and caps, abutment stems and wing walls). Rectified semi-global matching (:mod:`.depth`)
+matches a square window, which fails where two photos see a face from directions 30-40 deg
+apart (the window is foreshortened differently in each). A plane hypothesis does not have
+that problem: the homography a plane induces between two views maps a patch of the plane
+in one photo exactly onto the same patch in the other, at any baseline (piecewise-planar
+stereo, e.g. Sinha, Steedly and Szeliski, ICCV 2009; Gallup, Frahm and Pollefeys, CVPR
+2010).
+
+Two steps:
+
+1. :func:`detect_planes`: sequential RANSAC (open3d ``segment_plane``) on the points of a
+   first set of depth maps (the semi-global ones), each plane's inliers split into
+   connected patches (DBSCAN), each patch refit by least squares and bounded by the
+   rectangle of its points in the plane (plus a margin): a bounded plane per face.
+2. :func:`plane_sweep_depth`: for a reference view, each bounded plane that it sees is
+   tested at every pixel it covers: the neighbours are warped onto the reference by the
+   plane's homography (``cv2.warpPerspective``), and the zero-mean normalised
+   cross-correlation (NCC) over a small window scores the fit in each neighbour. A pixel's
+   score for a plane is the mean of its best ``min_views`` neighbour NCCs (a neighbour that
+   sees another surface there, an occluder, does not veto it); the best plane wins where
+   its score passes ``min_ncc``.
+
+The cost per reference is a warp and three box filters per plane and neighbour, restricted
+to the plane's bounding box in the image: it does not grow with the disparity range (which
+wide baselines make large for sweeps and semi-global matching alike).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from bridge_pipeline.dense.depth import PinholeView
+
+__all__ = ["Plane", "PlaneSweepResult", "detect_planes", "plane_sweep_depth"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Plane:
+    """A bounded plane ``normal . x + offset = 0`` (model frame, metres).
+
+    Attributes
+    ----------
+    normal : ndarray, shape (3,)
+        Unit normal.
+    offset : float
+    centre : ndarray, shape (3,)
+        Centroid of the support points (on the plane).
+    axes : ndarray, shape (2, 3)
+        Orthonormal in-plane axes.
+    extent : ndarray, shape (2, 2)
+        ``[[u_min, u_max], [v_min, v_max]]`` along ``axes`` from ``centre``, margin included.
+    support : int
+        Points (after voxel thinning) the plane was fitted to.
+    rms_m : float
+        RMS distance of the support points to the fitted plane.
+    """
+
+    normal: np.ndarray
+    offset: float
+    centre: np.ndarray
+    axes: np.ndarray
+    extent: np.ndarray
+    support: int
+    rms_m: float
+
+    def to_dict(self) -> dict:
+        return {
+            "normal": [float(v) for v in self.normal],
+            "offset_m": float(self.offset),
+            "centre_m": [float(v) for v in self.centre],
+            "extent_m": [[float(a), float(b)] for a, b in self.extent],
+            "support": int(self.support),
+            "rms_m": float(self.rms_m),
+        }
+
+
+def _fit(points: np.ndarray, margin_m: float) -> Plane:
+    centre = points.mean(axis=0)
+    _, s, vt = np.linalg.svd(points - centre, full_matrices=False)
+    normal = vt[2] / np.linalg.norm(vt[2])
+    axes = vt[:2]
+    uv = (points - centre) @ axes.T
+    extent = np.stack([uv.min(axis=0) - margin_m, uv.max(axis=0) + margin_m], axis=1)
+    rms = float(s[2] / np.sqrt(max(len(points), 1)))
+    return Plane(
+        normal=normal,
+        offset=float(-normal @ centre),
+        centre=centre,
+        axes=axes,
+        extent=extent,
+        support=len(points),
+        rms_m=rms,
+    )
+
+
+def detect_planes(
+    points: np.ndarray,
+    *,
+    voxel_m: float,
+    distance_m: float,
+    min_support: int = 200,
+    max_planes: int = 60,
+    margin_m: float = 0.1,
+    iterations: int = 1000,
+    sample: int = 20000,
+    seed: int = 0,
+) -> list[Plane]:
+    """Bounded planes in a point cloud, largest first.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Model-frame points (for example back-projected depth maps).
+    voxel_m : float
+        Points are thinned to one per voxel of this size first (even density, speed);
+        also the scale of the patch splitting (DBSCAN radius = 3 voxels).
+    distance_m : float
+        RANSAC inlier distance.
+    min_support : int
+        A patch needs at least this many thinned points.
+    max_planes : int
+        At most this many patches are returned.
+    margin_m : float
+        The patch's rectangle is widened by this on every side.
+    iterations, seed : int
+        RANSAC iterations per plane; random seed.
+    sample : int
+        RANSAC runs on at most this many of the remaining points (inliers are then
+        counted over all of them).
+    """
+    import open3d as o3d
+
+    pts = np.asarray(points, float)
+    if len(pts) < min_support:
+        return []
+    o3d.utility.random.seed(seed)
+    rng = np.random.default_rng(seed)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(voxel_m)
+    rest = np.asarray(pcd.points)
+    planes: list[Plane] = []
+    failures = 0
+    while len(rest) >= min_support and len(planes) < max_planes and failures < 8:
+        # RANSAC on a random subset (the plane with the most support there is, with
+        # high probability, the one with the most support overall), inliers from all
+        sub = rest if len(rest) <= sample else rest[rng.choice(len(rest), sample, replace=False)]
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
+        model, _ = cloud.segment_plane(
+            distance_threshold=distance_m, ransac_n=3, num_iterations=iterations
+        )
+        a, b, c, d = (float(v) for v in model)
+        inliers = np.flatnonzero(np.abs(rest @ np.array([a, b, c]) + d) <= distance_m)
+        if len(inliers) < min_support:
+            break
+        on = rest[inliers]
+        labels = np.asarray(
+            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(on)).cluster_dbscan(
+                eps=3.0 * voxel_m, min_points=6
+            )
+        )
+        found = 0
+        for label in np.unique(labels[labels >= 0]):
+            patch = on[labels == label]
+            if len(patch) >= min_support:
+                planes.append(_fit(patch, margin_m))
+                found += 1
+        failures = failures + 1 if found == 0 else 0
+        rest = np.delete(rest, inliers, axis=0)
+    planes.sort(key=lambda p: -p.support)
+    return planes[:max_planes]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlaneSweepResult:
+    """Per-pixel outcome of :func:`plane_sweep_depth` (all maps (h, w)).
+
+    Attributes
+    ----------
+    depth : ndarray, float32
+        Depth along the camera z axis (metres); 0 where no plane won.
+    normals : ndarray, float32, shape (h, w, 3)
+        The winning plane's unit normal in the camera frame, facing the camera; 0 elsewhere.
+    score : ndarray, float32
+        The winning plane's score (mean of the best ``min_views`` NCCs); -1 where none.
+    plane : ndarray, int32
+        Index of the winning plane; -1 where none.
+    """
+
+    depth: np.ndarray
+    normals: np.ndarray
+    score: np.ndarray
+    plane: np.ndarray
+
+
+def _rays(view: PinholeView) -> np.ndarray:
+    u, v = np.meshgrid(
+        np.arange(view.width, dtype=np.float64), np.arange(view.height, dtype=np.float64)
+    )
+    return np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(view.K).T
+
+
+def _plane_box(plane: Plane, view: PinholeView, *, pad: int) -> tuple[int, int, int, int] | None:
+    """Pixel box ``(x0, y0, x1, y1)`` of the plane's rectangle in the view; None if off it."""
+    (u0, u1), (v0, v1) = plane.extent
+    corners = np.array(
+        [plane.centre + u * plane.axes[0] + v * plane.axes[1] for u in (u0, u1) for v in (v0, v1)]
+    )
+    cam = corners @ view.R.T + view.t
+    if np.all(cam[:, 2] <= 0):
+        return None
+    if np.any(cam[:, 2] <= 1e-3):  # the rectangle crosses the camera plane: no tight box
+        x0, y0, x1, y1 = 0, 0, view.width, view.height
+    else:
+        px = cam @ view.K.T
+        px = px[:, :2] / px[:, 2:3]
+        x0, y0 = np.floor(px.min(axis=0)).astype(int) - pad
+        x1, y1 = np.ceil(px.max(axis=0)).astype(int) + pad + 1
+    x0, y0 = max(int(x0), 0), max(int(y0), 0)
+    x1, y1 = min(int(x1), view.width), min(int(y1), view.height)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return None
+    return x0, y0, x1, y1
+
+
+def _box(img: np.ndarray, k: int) -> np.ndarray:
+    return cv2.boxFilter(img, cv2.CV_32F, (k, k), borderType=cv2.BORDER_REFLECT)
+
+
+def plane_sweep_depth(
+    ref_gray: np.ndarray,
+    ref: PinholeView,
+    sources: list[tuple[np.ndarray, PinholeView]],
+    planes: list[Plane],
+    depth_range_m: tuple[float, float],
+    *,
+    window_px: int = 7,
+    min_ncc: float = 0.6,
+    min_views: int = 2,
+    min_texture: float = 2.0,
+    max_incidence_deg: float = 80.0,
+    score_scale: float = 1.0,
+    interior_px: int = 0,
+) -> PlaneSweepResult:
+    """Depth of ``ref`` from the bounded planes that explain its pixels.
+
+    Parameters
+    ----------
+    ref_gray : ndarray, uint8, (ref.height, ref.width)
+    ref : PinholeView
+    sources : list of (grey image, PinholeView)
+        The neighbours.
+    planes : list of Plane
+    depth_range_m : (float, float)
+        Depths outside this range are not considered.
+    window_px : int
+        NCC window (odd).
+    min_ncc : float
+        A pixel takes its best plane only when the plane's score is at least this.
+    min_views : int
+        Neighbours averaged for a pixel's score (its best ones); fewer neighbours than this
+        see the plane there: no score.
+    min_texture : float
+        Standard deviation of grey levels (0-255) in the window below which a pixel
+        (reference or warped neighbour) is textureless and scores nothing.
+    max_incidence_deg : float
+        A plane seen more obliquely than this at a pixel is not tested there.
+    score_scale : float
+        Score the planes on images resized by this factor (0.5: a quarter of the pixels);
+        the winning plane's depth is then computed at full size (it is exact on the plane).
+    interior_px : int
+        Keep a pixel only if every pixel within this many (at the scoring scale) took the
+        same plane: drops the rim where a window straddling a face's edge scored the edge.
+    """
+    if score_scale != 1.0:
+        return _scaled_sweep(
+            ref_gray,
+            ref,
+            sources,
+            planes,
+            depth_range_m,
+            score_scale,
+            window_px=window_px,
+            min_ncc=min_ncc,
+            min_views=min_views,
+            min_texture=min_texture,
+            max_incidence_deg=max_incidence_deg,
+            interior_px=interior_px,
+        )
+    h, w = ref.height, ref.width
+    k = window_px
+    ref_f = ref_gray.astype(np.float32)
+    mu_i = _box(ref_f, k)
+    var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
+    textured = var_i > min_texture**2
+    rays = _rays(ref)
+    ray_norm = np.linalg.norm(rays, axis=-1)
+    srcs = [(g.astype(np.float32), v) for g, v in sources]
+    ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
+    best = np.full((h, w), -1.0, np.float32)
+    depth = np.zeros((h, w), np.float32)
+    normals = np.zeros((h, w, 3), np.float32)
+    index = np.full((h, w), -1, np.int32)
+    need = min(min_views, len(srcs))
+    if need == 0:
+        return PlaneSweepResult(depth, normals, best, index)
+    z_near, z_far = depth_range_m
+    cos_max = np.cos(np.radians(max_incidence_deg))
+    kinv = np.linalg.inv(ref.K)
+    for p_idx, plane in enumerate(planes):
+        box = _plane_box(plane, ref, pad=k)
+        if box is None:
+            continue
+        x0, y0, x1, y1 = box
+        roi = (slice(y0, y1), slice(x0, x1))
+        n_c = ref.R @ plane.normal
+        d_c = plane.offset - n_c @ ref.t
+        r = rays[roi]
+        denom = r @ n_c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = -d_c / denom
+        mask = (z > z_near) & (z < z_far) & (np.abs(denom) > cos_max * ray_norm[roi])
+        mask &= textured[roi]
+        if mask.sum() < 50:
+            continue
+        # in-plane coordinates, in the camera frame: (z ray - centre_cam) . axes_cam
+        centre_c = ref.R @ plane.centre + ref.t
+        uv = (r * z[..., None] - centre_c) @ (plane.axes @ ref.R.T).T
+        mask &= (uv[..., 0] >= plane.extent[0, 0]) & (uv[..., 0] <= plane.extent[0, 1])
+        mask &= (uv[..., 1] >= plane.extent[1, 0]) & (uv[..., 1] <= plane.extent[1, 1])
+        if mask.sum() < 50:
+            continue
+        size = (x1 - x0, y1 - y0)
+        shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
+        ri, mi, vi = ref_f[roi], mu_i[roi], var_i[roi]
+        # running mean of the best ``need`` NCCs: keep the top ``need`` per pixel
+        top = np.full((need, y1 - y0, x1 - x0), -1.0, np.float32)
+        for (src_f, src), one in zip(srcs, ones, strict=True):
+            r_rel = src.R @ ref.R.T
+            t_rel = src.t - r_rel @ ref.t
+            hom = src.K @ (r_rel - np.outer(t_rel, n_c) / d_c) @ kinv @ shift
+            warped = cv2.warpPerspective(
+                src_f, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            )
+            inside = cv2.warpPerspective(
+                one, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+            )
+            mu_w = _box(warped, k)
+            var_w = _box(warped * warped, k) - mu_w * mu_w
+            cov = _box(ri * warped, k) - mi * mu_w
+            ncc = cov / np.sqrt(np.maximum(vi * var_w, 1e-6))
+            ok = (var_w > min_texture**2) & (cv2.erode(inside, np.ones((k, k), np.uint8)) > 0)
+            value = np.where(ok, ncc, -1.0).astype(np.float32)
+            for slot in top:  # insertion into the sorted (descending) top list
+                higher = value > slot
+                slot[higher], value[higher] = value[higher], slot[higher]
+        score = np.where(np.all(top > -1.0, axis=0), top.mean(axis=0), -1.0)
+        win = mask & (score > best[roi])
+        best[roi][win] = score[win]
+        depth[roi][win] = z[win]
+        index[roi][win] = p_idx
+        n_face = -n_c if d_c < 0 else n_c  # facing the camera: n . x < 0 on the plane
+        normals[roi][win] = n_face
+    keep = best >= min_ncc
+    if interior_px > 0:
+        # a window that straddles a face's edge scores the edge, not the pixel: keep only
+        # pixels whose neighbourhood took the same plane
+        lab = np.where(keep, index, -1).astype(np.float32)
+        kern = np.ones((2 * interior_px + 1, 2 * interior_px + 1), np.uint8)
+        keep &= (cv2.erode(lab, kern) == lab) & (cv2.dilate(lab, kern) == lab)
+    depth[~keep] = 0.0
+    normals[~keep] = 0.0
+    index[~keep] = -1
+    best[~keep] = -1.0
+    return PlaneSweepResult(depth, normals.astype(np.float32), best, index)
+
+
+def _scaled_view(view: PinholeView, s: float) -> PinholeView:
+    width, height = max(round(view.width * s), 1), max(round(view.height * s), 1)
+    sx, sy = width / view.width, height / view.height
+    scale = np.diag([sx, sy, 1.0])
+    # pixel centres: x' + 0.5 = s (x + 0.5)
+    scale[0, 2] = 0.5 * sx - 0.5
+    scale[1, 2] = 0.5 * sy - 0.5
+    return dataclasses.replace(view, K=scale @ view.K, width=width, height=height)
+
+
+def _scaled_sweep(ref_gray, ref, sources, planes, depth_range_m, s, **kw) -> PlaneSweepResult:
+    small = _scaled_view(ref, s)
+    shrink = lambda g, v: cv2.resize(g, (v.width, v.height), interpolation=cv2.INTER_AREA)  # noqa: E731
+    srcs = []
+    for g, v in sources:
+        sv = _scaled_view(v, s)
+        srcs.append((shrink(g, sv), sv))
+    coarse = plane_sweep_depth(shrink(ref_gray, small), small, srcs, planes, depth_range_m, **kw)
+    h, w = ref.height, ref.width
+    index = cv2.resize(coarse.plane, (w, h), interpolation=cv2.INTER_NEAREST)
+    score = cv2.resize(coarse.score, (w, h), interpolation=cv2.INTER_NEAREST)
+    n_c = np.array([ref.R @ p.normal for p in planes]).reshape(-1, 3)
+    d_c = np.array([p.offset for p in planes]) - n_c @ ref.t
+    facing = np.where((d_c < 0)[:, None], -n_c, n_c).astype(np.float32)
+    on = index >= 0
+    sel = index[on]
+    ys, xs = np.nonzero(on)
+    rays = np.stack([xs, ys, np.ones_like(xs)], axis=-1).astype(float) @ np.linalg.inv(ref.K).T
+    z_near, z_far = depth_range_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = -d_c[sel] / np.sum(rays * n_c[sel], axis=-1)
+    z = np.where((z > z_near) & (z < z_far), z, 0.0)
+    depth = np.zeros((h, w), np.float32)
+    normals = np.zeros((h, w, 3), np.float32)
+    depth[on] = z
+    normals[on] = facing[sel]
+    bad = depth <= 0
+    normals[bad] = 0.0
+    index = np.where(bad, -1, index).astype(np.int32)
+    score = np.where(bad, -1.0, score).astype(np.float32)
+    return PlaneSweepResult(depth, normals, score, index)

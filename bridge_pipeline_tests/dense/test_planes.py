@@ -1,0 +1,144 @@
+"""Piecewise-planar depth: plane detection and the plane sweep, on known geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge_pipeline.dense import DenseConfig, PinholeView
+from bridge_pipeline.dense.planes import Plane, detect_planes, plane_sweep_depth
+from bridge_pipeline_tests.dense import scene
+
+
+def _grid(x: tuple[float, float], y: tuple[float, float], step: float) -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(*x, step), np.arange(*y, step))
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def test_detect_planes_finds_faces_and_splits_coplanar_patches():
+    rng = np.random.default_rng(0)
+    # two separate patches of the ground z = 0 and a wall y = 3 standing on neither
+    left = _grid((0, 2), (0, 2), 0.02)
+    right = _grid((4, 6), (0, 2), 0.02)
+    ground = np.vstack([left, right])
+    ground = np.column_stack([ground, np.zeros(len(ground))])
+    wall = _grid((0, 6), (0.5, 2.5), 0.02)
+    wall = np.column_stack([wall[:, 0], np.full(len(wall), 3.0), wall[:, 1]])
+    noise = rng.uniform([0, 0, 0], [6, 3, 2.5], (500, 3))
+    pts = np.vstack([ground, wall]) + rng.normal(0, 0.003, (len(ground) + len(wall), 3))
+    planes = detect_planes(np.vstack([pts, noise]), voxel_m=0.04, distance_m=0.015, margin_m=0.0)
+    assert len(planes) == 3
+    normals = np.abs([p.normal for p in planes])
+    vertical = [p for p, n in zip(planes, normals, strict=True) if n[2] > 0.999]
+    facing_y = [p for p, n in zip(planes, normals, strict=True) if n[1] > 0.999]
+    assert len(vertical) == 2 and len(facing_y) == 1
+    # each ground patch is bounded by its own points (2 x 2 m), not by the other patch
+    for p in vertical:
+        assert abs(p.offset) < 0.005
+        area = float(np.prod(p.extent[:, 1] - p.extent[:, 0]))
+        assert 3.5 < area < 9.0  # a rectangle around 2 x 2 m; both patches: >= 12 m2
+    assert {round(p.centre[0]) for p in vertical} == {1, 5}
+    assert abs(abs(facing_y[0].offset) - 3.0) < 0.005
+    assert all(p.rms_m < 0.005 for p in planes)
+
+
+def test_detect_planes_on_too_few_points_is_empty():
+    assert detect_planes(np.zeros((10, 3)), voxel_m=0.05, distance_m=0.02) == []
+
+
+def _views(n: int, spacing: float) -> list[tuple[np.ndarray, PinholeView]]:
+    textures = (scene._texture(3), scene._texture(4))
+    out = []
+    for _, r, t in scene.cameras(n, spacing):
+        img = scene.render(r, t, textures)
+        out.append((img, PinholeView(scene.K(), r, t, scene.WIDTH, scene.HEIGHT_PX)))
+    return out
+
+
+def _bounded(normal, offset, centre, axes, extent) -> Plane:
+    return Plane(
+        normal=np.asarray(normal, float),
+        offset=float(offset),
+        centre=np.asarray(centre, float),
+        axes=np.asarray(axes, float),
+        extent=np.asarray(extent, float),
+        support=1000,
+        rms_m=0.0,
+    )
+
+
+GROUND = _bounded([0, 0, 1], 0.0, [0, 1.5, 0], [[1, 0, 0], [0, 1, 0]], [[-20, 20], [-20, 1.5]])
+WALL = _bounded(
+    [0, 1, 0], -scene.WALL_Y, [0, scene.WALL_Y, 1.25], [[1, 0, 0], [0, 0, 1]],
+    [[-20, 20], [-1.25, 1.25]],
+)  # fmt: skip
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.5])
+def test_plane_sweep_recovers_the_depth_of_the_faces(scale):
+    views = _views(5, 0.75)  # 0.75-1.5 m apart at about 6 m: 7-14 deg
+    (ref_img, ref), sources = views[2], views[:2] + views[3:]
+    result = plane_sweep_depth(
+        ref_img, ref, sources, [GROUND, WALL], (2.0, 15.0), score_scale=scale
+    )
+    hit, sid = scene.raycast(ref.R, ref.t)
+    true_depth = ((hit - ref.centre_world) @ ref.R.T)[..., 2]
+    surface = sid >= 0
+    got = result.depth > 0
+    assert got[surface].mean() > 0.8
+    rel = np.abs(result.depth[got] - true_depth[got]) / true_depth[got]
+    # a plane's depth is exact; the only errors are pixels given the other face
+    assert np.median(rel) < 1e-4
+    assert np.mean(rel > 0.01) < 0.02
+    # the plane index and the normal match the face each pixel sees
+    wall_px = got & (sid == 1)
+    assert np.mean(result.plane[wall_px] == 1) > 0.97
+    n_wall = result.normals[wall_px]
+    assert np.median(n_wall @ (ref.R @ np.array([0, -1.0, 0]))) > 0.999  # faces the camera
+    assert np.all(result.score[got] >= 0.6)
+
+
+def test_plane_sweep_rejects_a_plane_that_is_not_there():
+    views = _views(3, 1.5)
+    (ref_img, ref), sources = views[1], [views[0], views[2]]
+    wrong = _bounded(
+        [0, 0, 1], -0.3, [0, 1.5, 0.3], [[1, 0, 0], [0, 1, 0]], [[-20, 20], [-20, 1.5]]
+    )
+    result = plane_sweep_depth(ref_img, ref, sources, [wrong], (2.0, 15.0))
+    assert np.mean(result.depth > 0) < 0.03  # the true ground: about 55 %
+
+
+def test_plane_sweep_needs_texture_and_enough_views():
+    views = _views(3, 1.5)
+    (ref_img, ref), sources = views[1], [views[0], views[2]]
+    flat = np.full_like(ref_img, 128)
+    blank = plane_sweep_depth(flat, ref, sources, [GROUND, WALL], (2.0, 15.0))
+    assert not np.any(blank.depth > 0)
+    # fewer neighbours than min_views: the ones there are decide; none: nothing
+    one = plane_sweep_depth(ref_img, ref, sources[:1], [GROUND, WALL], (2.0, 15.0))
+    assert np.mean(one.depth > 0) > 0.5
+    none = plane_sweep_depth(ref_img, ref, [], [GROUND, WALL], (2.0, 15.0))
+    assert not np.any(none.depth > 0)
+
+
+def test_plane_sweep_interior_drops_the_rim_of_a_face():
+    views = _views(3, 1.5)
+    (ref_img, ref), sources = views[1], [views[0], views[2]]
+    full = plane_sweep_depth(ref_img, ref, sources, [GROUND, WALL], (2.0, 15.0))
+    inner = plane_sweep_depth(ref_img, ref, sources, [GROUND, WALL], (2.0, 15.0), interior_px=2)
+    assert np.all(inner.depth[inner.depth > 0] == full.depth[inner.depth > 0])
+    assert 0.7 * np.sum(full.depth > 0) < np.sum(inner.depth > 0) < np.sum(full.depth > 0)
+    # no kept pixel borders the other face within the radius
+    lab = inner.plane
+    edge = (lab[:, 1:] >= 0) & (lab[:, :-1] >= 0) & (lab[:, 1:] != lab[:, :-1])
+    assert not edge.any()
+
+
+def test_config_checks_the_plane_settings():
+    with pytest.raises(ValueError, match="plane_window_px"):
+        DenseConfig(plane_window_px=4)
+    with pytest.raises(ValueError, match="plane_score_scale"):
+        DenseConfig(plane_score_scale=2.0)
+    with pytest.raises(ValueError, match="plane_voxel_gsd"):
+        DenseConfig(plane_voxel_gsd=0.0)
+    assert DenseConfig().hash != DenseConfig(planes=False).hash
