@@ -84,6 +84,11 @@ class DenseConfig(HashedConfig):
         A pixel takes its best plane only when that plane's score reaches this.
     plane_min_views : int
         A pixel's score for a plane is the mean NCC of its best this-many neighbours.
+    plane_sparse_min_support : int
+        Planes are also found in the sparse model's points (track length >= 3), which
+        reach faces the matching missed entirely; a patch there needs this many points.
+    plane_sparse_patch_gsd : float
+        ... and its points may be this far apart (GSD; sparse points are spaced widely).
     plane_iterations : int
         Rounds of plane detection and sweep; each round finds the planes again in the
         maps the previous one wrote, which reach further along each face.
@@ -165,6 +170,8 @@ class DenseConfig(HashedConfig):
     plane_window_px: int = 5
     plane_min_ncc: float = 0.6
     plane_min_views: int = 2
+    plane_sparse_min_support: int = 30
+    plane_sparse_patch_gsd: float = 100.0
     plane_iterations: int = 2
     plane_num_neighbours: int = 6
     plane_max_view_angle_deg: float = 60.0

@@ -385,6 +385,22 @@ def _plane_pass(
         min_baseline_axis_angle_deg=0.0,
     )
     todo = [n for n in sorted(sweep_neighbours) if sweep_neighbours[n]]
+    # Faces the matching missed entirely (the deck soffit seen from under the deck) still
+    # have SIFT points: planes through them, with patches as wide as the points are apart.
+    sparse_xyz = np.array(
+        [p.xyz for p in rec.points3D.values() if p.track.length() >= 3], float
+    ).reshape(-1, 3)
+    sparse_planes = detect_planes(
+        sparse_xyz,
+        voxel_m=gsd,
+        distance_m=config.plane_distance_gsd * gsd,
+        min_support=config.plane_sparse_min_support,
+        max_planes=config.max_planes,
+        margin_m=config.plane_margin_gsd * gsd,
+        patch_radius_m=config.plane_sparse_patch_gsd * gsd,
+        seed=config.seed,
+    )
+    summary["n_sparse_planes"] = len(sparse_planes)
     on_plane: dict[str, np.ndarray] = {}
     for iteration in range(config.plane_iterations):
         points = np.concatenate(samples) if samples else np.zeros((0, 3))
@@ -397,6 +413,7 @@ def _plane_pass(
             margin_m=config.plane_margin_gsd * gsd,
             seed=config.seed,
         )
+        planes += sparse_planes
         summary["n_planes"] = len(planes)
         summary["planes"] = [p.to_dict() for p in planes]
         if not planes:

@@ -109,6 +109,7 @@ def detect_planes(
     margin_m: float = 0.1,
     iterations: int = 1000,
     sample: int = 20000,
+    patch_radius_m: float | None = None,
     seed: int = 0,
 ) -> list[Plane]:
     """Bounded planes in a point cloud, largest first.
@@ -118,8 +119,7 @@ def detect_planes(
     points : ndarray, shape (n, 3)
         Model-frame points (for example back-projected depth maps).
     voxel_m : float
-        Points are thinned to one per voxel of this size first (even density, speed);
-        also the scale of the patch splitting (DBSCAN radius = 3 voxels).
+        Points are thinned to one per voxel of this size first (even density, speed).
     distance_m : float
         RANSAC inlier distance.
     min_support : int
@@ -130,6 +130,9 @@ def detect_planes(
         The patch's rectangle is widened by this on every side.
     iterations, seed : int
         RANSAC iterations per plane; random seed.
+    patch_radius_m : float or None
+        A plane's inliers are split into patches of points closer than this (DBSCAN);
+        ``None``: 3 voxels.
     sample : int
         RANSAC runs on at most this many of the remaining points (inliers are then
         counted over all of them).
@@ -160,7 +163,7 @@ def detect_planes(
         on = rest[inliers]
         labels = np.asarray(
             o3d.geometry.PointCloud(o3d.utility.Vector3dVector(on)).cluster_dbscan(
-                eps=3.0 * voxel_m, min_points=6
+                eps=patch_radius_m or 3.0 * voxel_m, min_points=6
             )
         )
         found = 0
@@ -297,7 +300,7 @@ def plane_sweep_depth(
     mu_i = _box(ref_f, k)
     var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
     textured = var_i > min_texture**2
-    rays = _rays(ref)
+    rays = _rays(ref).astype(np.float32)
     ray_norm = np.linalg.norm(rays, axis=-1)
     srcs = [(g.astype(np.float32), v) for g, v in sources]
     ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
@@ -311,6 +314,7 @@ def plane_sweep_depth(
     z_near, z_far = depth_range_m
     cos_max = np.cos(np.radians(max_incidence_deg))
     kinv = np.linalg.inv(ref.K)
+    kernel = np.ones((k, k), np.uint8)
     for p_idx, plane in enumerate(planes):
         box = _plane_box(plane, ref, pad=k)
         if box is None:
@@ -350,14 +354,20 @@ def plane_sweep_depth(
                 one, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
             )
             mu_w = _box(warped, k)
-            var_w = _box(warped * warped, k) - mu_w * mu_w
-            cov = _box(ri * warped, k) - mi * mu_w
-            ncc = cov / np.sqrt(np.maximum(vi * var_w, 1e-6))
-            ok = (var_w > min_texture**2) & (cv2.erode(inside, np.ones((k, k), np.uint8)) > 0)
-            value = np.where(ok, ncc, -1.0).astype(np.float32)
+            var_w = _box(warped * warped, k)
+            var_w -= mu_w * mu_w
+            cov = _box(ri * warped, k)
+            cov -= mi * mu_w
+            denom = vi * var_w
+            np.maximum(denom, 1e-6, out=denom)
+            np.sqrt(denom, out=denom)
+            cov /= denom
+            ok = (var_w > min_texture**2) & (cv2.erode(inside, kernel) > 0)
+            value = np.where(ok, cov, np.float32(-1.0))
             for slot in top:  # insertion into the sorted (descending) top list
-                higher = value > slot
-                slot[higher], value[higher] = value[higher], slot[higher]
+                higher = np.maximum(slot, value)
+                np.minimum(slot, value, out=value)
+                slot[...] = higher
         score = np.where(np.all(top > -1.0, axis=0), top.mean(axis=0), -1.0)
         win = mask & (score > best[roi])
         best[roi][win] = score[win]

@@ -196,6 +196,8 @@ def test_planes_of_the_scene_are_found_and_take_the_pixels(tiny):
     # the ground (z up) and the wall (y) are among them, each fitted within millimetres
     assert normals[:, 2].max() > 0.999 and normals[:, 1].max() > 0.999
     assert all(p["rms_m"] < GSD_M for p in planes["planes"][:2])
+    # the sparse model's points give planes of their own (faces matching may miss)
+    assert planes["n_sparse_planes"] >= 1
 
 
 def test_without_planes_the_stage_still_runs_on_matching_alone(tiny, tmp_path):

@@ -42,6 +42,16 @@ def test_detect_planes_finds_faces_and_splits_coplanar_patches():
     assert all(p.rms_m < 0.005 for p in planes)
 
 
+def test_detect_planes_in_widely_spaced_points_needs_a_wide_patch_radius():
+    # sparse-model points: a 6 x 2 m face sampled every 0.3 m (a few dozen points)
+    face = _grid((0, 6), (0, 2), 0.3)
+    pts = np.column_stack([face, np.full(len(face), 5.0)])
+    tight = detect_planes(pts, voxel_m=0.01, distance_m=0.02, min_support=30)
+    wide = detect_planes(pts, voxel_m=0.01, distance_m=0.02, min_support=30, patch_radius_m=1.0)
+    assert tight == []  # no two points within 3 voxels: every patch is noise
+    assert len(wide) == 1 and abs(abs(wide[0].offset) - 5.0) < 1e-6
+
+
 def test_detect_planes_on_too_few_points_is_empty():
     assert detect_planes(np.zeros((10, 3)), voxel_m=0.05, distance_m=0.02) == []
 
