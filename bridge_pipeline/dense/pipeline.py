@@ -355,6 +355,25 @@ def _gsd_m(rec: pycolmap.Reconstruction) -> float:
     return float(np.median(values)) if values else 0.0
 
 
+def _neighbours(
+    rec: pycolmap.Reconstruction, config: DenseConfig, *, sweep: bool
+) -> dict[str, list[Neighbour]]:
+    """Matching neighbours, or (``sweep``) the plane sweep's: more of them, wider view
+    angles, no baseline condition (a plane's homography needs no rectification)."""
+    return select_neighbours(
+        rec,
+        num_neighbours=config.plane_num_neighbours if sweep else config.num_neighbours,
+        min_shared_points=config.min_shared_points,
+        min_angle_deg=config.min_triangulation_angle_deg,
+        max_angle_deg=config.max_triangulation_angle_deg,
+        best_angle_deg=config.best_triangulation_angle_deg,
+        max_view_angle_deg=(
+            config.plane_max_view_angle_deg if sweep else config.max_view_angle_deg
+        ),
+        min_baseline_axis_angle_deg=0.0 if sweep else config.min_baseline_axis_angle_deg,
+    )
+
+
 def _plane_pass(
     ws: Path,
     rec: pycolmap.Reconstruction,
@@ -374,16 +393,7 @@ def _plane_pass(
     summary: dict[str, Any] = {"gsd_m": gsd, "n_planes": 0, "plane_share": 0.0}
     if gsd <= 0:
         return shares, summary
-    sweep_neighbours = select_neighbours(
-        rec,
-        num_neighbours=config.plane_num_neighbours,
-        min_shared_points=config.min_shared_points,
-        min_angle_deg=config.min_triangulation_angle_deg,
-        max_angle_deg=config.max_triangulation_angle_deg,
-        best_angle_deg=config.best_triangulation_angle_deg,
-        max_view_angle_deg=config.plane_max_view_angle_deg,
-        min_baseline_axis_angle_deg=0.0,
-    )
+    sweep_neighbours = _neighbours(rec, config, sweep=True)
     todo = [n for n in sorted(sweep_neighbours) if sweep_neighbours[n]]
     # Faces the matching missed entirely (the deck soffit seen from under the deck) still
     # have SIFT points: planes through them, with patches as wide as the points are apart.
@@ -522,16 +532,7 @@ def run_dense(
             "least two overlapping images. Check the sparse stage (images left out and why)."
         )
     with clock("neighbours"):
-        neighbours = select_neighbours(
-            rec,
-            num_neighbours=config.num_neighbours,
-            min_shared_points=config.min_shared_points,
-            min_angle_deg=config.min_triangulation_angle_deg,
-            max_angle_deg=config.max_triangulation_angle_deg,
-            best_angle_deg=config.best_triangulation_angle_deg,
-            max_view_angle_deg=config.max_view_angle_deg,
-            min_baseline_axis_angle_deg=config.min_baseline_axis_angle_deg,
-        )
+        neighbours = _neighbours(rec, config, sweep=False)
     with_nb = [n for n in reg_names if neighbours[n]]
     without = tuple(n for n in reg_names if not neighbours[n])
     if len(with_nb) < 2:
