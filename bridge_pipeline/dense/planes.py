@@ -12,9 +12,10 @@ stereo, e.g. Sinha, Steedly and Szeliski, ICCV 2009; Gallup, Frahm and Pollefeys
 Two steps:
 
 1. :func:`detect_planes`: sequential RANSAC (open3d ``segment_plane``) on the points of a
-   first set of depth maps (the semi-global ones), each plane's inliers split into
-   connected patches (DBSCAN), each patch refit by least squares and bounded by the
-   rectangle of its points in the plane (plus a margin): a bounded plane per face.
+   first set of depth maps (the semi-global ones), and on the sparse model's points for
+   faces those maps missed; each plane's inliers split into connected patches (DBSCAN),
+   each patch refit by least squares and bounded by the rectangle of its points in the
+   plane (plus a margin): a bounded plane per face.
 2. :func:`plane_sweep_depth`: for a reference view, each bounded plane that it sees is
    tested at every pixel it covers: the neighbours are warped onto the reference by the
    plane's homography (``cv2.warpPerspective``), and the zero-mean normalised
