@@ -55,6 +55,13 @@ class PinholeView:
     def centre_world(self) -> np.ndarray:
         return -self.R.T @ self.t
 
+    def pixel_rays(self) -> np.ndarray:
+        """(height, width, 3) camera-frame rays ``K^-1 [u, v, 1]`` of every pixel (z = 1)."""
+        u, v = np.meshgrid(
+            np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64)
+        )
+        return np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(self.K).T
+
 
 def write_colmap_array(path: Path, array: np.ndarray) -> None:
     """Write a (h, w) or (h, w, c) float32 array as a COLMAP ``Mat<float>`` file."""
@@ -207,9 +214,7 @@ def depth_from_pair(
     z_ref_rect = cv2.remap(z_rect.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderValue=0)
     full = cv2.remap(valid.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderValue=0)
     z_ref_rect[full < 0.999] = 0.0
-    u, v = np.meshgrid(np.arange(ref.width, dtype=np.float64), np.arange(ref.height))
-    ray = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(ref.K).T
-    ray_rect_z = ray @ r1[2]
+    ray_rect_z = ref.pixel_rays() @ r1[2]
     depth = np.where(z_ref_rect > 0, z_ref_rect / ray_rect_z, 0.0).astype(np.float32)
     depth[(depth < z_near) | (depth > z_far)] = 0.0
     return depth

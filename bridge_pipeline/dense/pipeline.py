@@ -285,13 +285,11 @@ def _cpu_depth_maps(
 
     shares: dict[str, float] = {}
     samples: list[np.ndarray] = []  # thinned back-projected points, for the planes
-    ranges: dict[str, tuple[float, float]] = {}
     todo = [n for n in sorted(neighbours) if neighbours[n]]
     for k, name in enumerate(todo, start=1):
         ref_id = by_name[name]
         ref = _view(rec, ref_id)
         ref_depths = _point_depths(rec, ref_id)
-        ranges[name] = _depth_range(list(ref_depths.values()), config.depth_margin)
         pair_depths = []
         for nb in neighbours[name]:
             src_id = by_name[nb.name]
@@ -326,7 +324,7 @@ def _cpu_depth_maps(
         log.info("depth map %d/%d %s: %.0f%% of pixels", k, len(todo), name, 100 * shares[name])
     if not config.planes:
         return shares, {}
-    return _plane_pass(ws, rec, config, samples, ranges, gray, shares)
+    return _plane_pass(ws, rec, config, samples, gray, shares)
 
 
 def _write_maps(ws: Path, name: str, depth: np.ndarray, normals: np.ndarray) -> None:
@@ -344,14 +342,16 @@ def _back_project(depth: np.ndarray, view: PinholeView, *, step: int) -> np.ndar
     return (cam - view.t) @ view.R
 
 
-def _gsd_m(rec: pycolmap.Reconstruction) -> float:
-    """Median sparse-point depth / focal length (pixels) over the images: metres/pixel."""
+def _gsd_m(rec: pycolmap.Reconstruction, point_depths: Mapping[int, Mapping[int, float]]) -> float:
+    """Median sparse-point depth / focal length (pixels) over the images: metres/pixel.
+
+    ``point_depths``: image id to :func:`_point_depths` of that image.
+    """
     values = []
-    for image_id in rec.reg_image_ids():
-        z = list(_point_depths(rec, image_id).values())
-        if z:
+    for image_id, depths in point_depths.items():
+        if depths:
             cam = rec.camera(rec.image(image_id).camera_id)
-            values.append(float(np.median(z)) / float(cam.mean_focal_length()))
+            values.append(float(np.median(list(depths.values()))) / cam.mean_focal_length())
     return float(np.median(values)) if values else 0.0
 
 
@@ -379,7 +379,6 @@ def _plane_pass(
     rec: pycolmap.Reconstruction,
     config: DenseConfig,
     samples: list[np.ndarray],
-    ranges: Mapping[str, tuple[float, float]],
     gray,
     shares: dict[str, float],
 ) -> tuple[dict[str, float], dict[str, Any]]:
@@ -389,12 +388,16 @@ def _plane_pass(
     reach further along each face) and swept again.
     """
     by_name = {rec.image(i).name: i for i in rec.reg_image_ids()}
-    gsd = _gsd_m(rec)
+    point_depths = {i: _point_depths(rec, i) for i in by_name.values()}
+    gsd = _gsd_m(rec, point_depths)
     summary: dict[str, Any] = {"gsd_m": gsd, "n_planes": 0, "plane_share": 0.0}
     if gsd <= 0:
         return shares, summary
     sweep_neighbours = _neighbours(rec, config, sweep=True)
     todo = [n for n in sorted(sweep_neighbours) if sweep_neighbours[n]]
+    ranges = {
+        n: _depth_range(list(point_depths[by_name[n]].values()), config.depth_margin) for n in todo
+    }
     # Faces the matching missed entirely (the deck soffit seen from under the deck) still
     # have SIFT points: planes through them, with patches as wide as the points are apart.
     sparse_xyz = np.array(
@@ -431,9 +434,7 @@ def _plane_pass(
         samples = []
         for k, name in enumerate(todo, start=1):
             ref = _view(rec, by_name[name])
-            near, far = ranges.get(name) or _depth_range(
-                list(_point_depths(rec, by_name[name]).values()), config.depth_margin
-            )
+            near, far = ranges[name]
             if not far > near > 0:
                 continue
             sources = [

@@ -201,11 +201,12 @@ class PlaneSweepResult:
     plane: np.ndarray
 
 
-def _rays(view: PinholeView) -> np.ndarray:
-    u, v = np.meshgrid(
-        np.arange(view.width, dtype=np.float64), np.arange(view.height, dtype=np.float64)
-    )
-    return np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(view.K).T
+def _in_camera(plane: Plane, view: PinholeView) -> tuple[np.ndarray, float, np.ndarray]:
+    """The plane in the camera frame: ``n_c . x + d_c = 0``, and its normal facing the
+    camera (``n . x < 0`` on the plane)."""
+    n_c = view.R @ plane.normal
+    d_c = float(plane.offset - n_c @ view.t)
+    return n_c, d_c, (-n_c if d_c < 0 else n_c)
 
 
 def _plane_box(plane: Plane, view: PinholeView, *, pad: int) -> tuple[int, int, int, int] | None:
@@ -301,7 +302,7 @@ def plane_sweep_depth(
     mu_i = _box(ref_f, k)
     var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
     textured = var_i > min_texture**2
-    rays = _rays(ref).astype(np.float32)
+    rays = ref.pixel_rays().astype(np.float32)
     ray_norm = np.linalg.norm(rays, axis=-1)
     srcs = [(g.astype(np.float32), v) for g, v in sources]
     ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
@@ -322,8 +323,7 @@ def plane_sweep_depth(
             continue
         x0, y0, x1, y1 = box
         roi = (slice(y0, y1), slice(x0, x1))
-        n_c = ref.R @ plane.normal
-        d_c = plane.offset - n_c @ ref.t
+        n_c, d_c, n_face = _in_camera(plane, ref)
         r = rays[roi]
         denom = r @ n_c
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -374,7 +374,6 @@ def plane_sweep_depth(
         best[roi][win] = score[win]
         depth[roi][win] = z[win]
         index[roi][win] = p_idx
-        n_face = -n_c if d_c < 0 else n_c  # facing the camera: n . x < 0 on the plane
         normals[roi][win] = n_face
     keep = best >= min_ncc
     if interior_px > 0:
@@ -411,9 +410,10 @@ def _scaled_sweep(ref_gray, ref, sources, planes, depth_range_m, s, **kw) -> Pla
     h, w = ref.height, ref.width
     index = cv2.resize(coarse.plane, (w, h), interpolation=cv2.INTER_NEAREST)
     score = cv2.resize(coarse.score, (w, h), interpolation=cv2.INTER_NEAREST)
-    n_c = np.array([ref.R @ p.normal for p in planes]).reshape(-1, 3)
-    d_c = np.array([p.offset for p in planes]) - n_c @ ref.t
-    facing = np.where((d_c < 0)[:, None], -n_c, n_c).astype(np.float32)
+    cam = [_in_camera(p, ref) for p in planes]
+    n_c = np.array([c[0] for c in cam]).reshape(-1, 3)
+    d_c = np.array([c[1] for c in cam])
+    facing = np.array([c[2] for c in cam], np.float32).reshape(-1, 3)
     on = index >= 0
     sel = index[on]
     ys, xs = np.nonzero(on)

@@ -8,8 +8,9 @@ from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.staleness import InputCheck
 
 # Materialized on demand (launchpad, backfills), not by the per-upload job: the automatic
-# element path needs the deck top and soffit in the cloud, and the CPU dense stage does
-# not yet cover them on the sample flight (see docs/dense.md and docs/elements.md).
+# element path needs a level cloud with the deck top and soffit, and on the sample flight
+# georeferenced from GPS alone the model's tilt (up to 1.5 deg) hides the soffit from it
+# (see docs/dense.md, "Limits", and docs/elements.md).
 ON_DEMAND = ("element_labels",)
 
 # Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset
