@@ -155,6 +155,7 @@ def timed(fn, repeats):
 def stage_throughput(big: np.ndarray, n_photos: int) -> None:
     """The stage as the asset runs it: ``n_photos`` 12 MP JPEGs read, detected, masks,
     overlays and the table written; wall seconds per photo with 1 and 2 workers."""
+    from bridge_pipeline.core.workers import RELEASE_MEMORY_ENV
     from bridge_pipeline.defects import process_images
 
     with tempfile.TemporaryDirectory(prefix="bench_defects_stage_") as tmp:
@@ -164,14 +165,33 @@ def stage_throughput(big: np.ndarray, n_photos: int) -> None:
             photo = np.roll(big, shift=(i * 389, i * 577), axis=(0, 1))
             paths.append(Path(tmp) / f"P{i:03d}.jpg")
             cv2.imwrite(str(paths[-1]), photo, [cv2.IMWRITE_JPEG_QUALITY, 92])
-        print(f"stage (process_images) on {n_photos} photos of {big.shape[1]}x{big.shape[0]}:")
-        for workers in (1, 2):
+        print(
+            f"stage (process_images) on {n_photos} photos of {big.shape[1]}x{big.shape[0]} "
+            "(wall time including worker start, JPEG decoding, masks, overlays, table):"
+        )
+        # 1 worker runs in this process (no worker setup); 2 workers with glibc's default
+        # and with freed memory kept (core.workers.keep_freed_memory), side by side
+        runs = [(1, False), (2, True), (2, False)]
+        for i, (workers, release) in enumerate(runs):
+            env = os.environ.copy()
+            if release:
+                os.environ[RELEASE_MEMORY_ENV] = "1"
             t0 = time.perf_counter()
-            process_images(paths, Path(tmp) / f"out{workers}", workers=workers)
+            try:
+                process_images(paths, Path(tmp) / f"out{i}", workers=workers)
+            finally:
+                os.environ.clear()
+                os.environ.update(env)
             wall = time.perf_counter() - t0
+            how = (
+                "in this process"
+                if workers == 1
+                else "freed memory released (glibc default)"
+                if release
+                else "freed memory kept (default)"
+            )
             print(
-                f"  {workers} worker(s): {wall:6.1f} s, {wall / n_photos:5.2f} s per photo "
-                "(including JPEG decoding and writing masks, overlays, table)"
+                f"  {workers} worker(s), {how:38s}: {wall:6.1f} s, {wall / n_photos:5.2f} s/photo"
             )
 
 
@@ -184,7 +204,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-report", action="store_true", help="skip the slow report detector")
     ap.add_argument("--repeats", type=int, default=3, help="timing repeats (median)")
     ap.add_argument("--timing-only", action="store_true", help="only the 12 MP timings")
-    ap.add_argument("--stage-photos", type=int, default=8, help="photos in the stage timing")
+    ap.add_argument("--stage-photos", type=int, default=16, help="photos in the stage timing")
     ap.add_argument(
         "--update-sidecar",
         action="store_true",
