@@ -336,11 +336,24 @@ def score_synthetic(stage_dir: Path, upload: Path) -> dict:
     true = np.array([truth[n]["projection_center_world_m"] for n in names])
     err = np.linalg.norm(ours - true, axis=1)
     sim = pycolmap.estimate_sim3d(ours, true)
+    # tilt: the true up direction, seen by each camera, in the model's frame
+    z = np.array([0.0, 0.0, 1.0])
+    by_name = {im.name: im for im in model.reconstruction.images.values()}
+    ups = []
+    for n in names:
+        r_model = by_name[n].cam_from_world().rotation.matrix()
+        r_true = np.array(truth[n]["cam_from_world"]["rotation_matrix"]).reshape(3, 3)
+        ups.append(r_model.T @ (r_true @ z))
+    up = np.mean(ups, axis=0)
+    tilt = float(np.degrees(np.arccos(np.clip(up @ z / np.linalg.norm(up), -1.0, 1.0))))
+    lev = model.georeference.levelling or {}
     return {
         "georeferenced": True,
         "scale_error_pct": 100 * abs(1.0 / float(sim.scale) - 1.0),
         "median_centre_error_m": float(np.median(err)),
         "max_centre_error_m": float(np.max(err)),
+        "tilt_error_deg": tilt,
+        "levelled": bool(lev.get("applied")),
     }
 
 
@@ -412,6 +425,8 @@ def bench_synthetic(
         catalogue = build_catalogue(upload, names).catalogue
         flight = read_flight_json(upload / "flight.json")
         variants = [("GPS", None)]
+        if n == sizes[0]:  # side by side: the GPS similarity without the gimbal levelling
+            variants.append(("GPS, not levelled", None))
         if with_gcps and n == sizes[0]:
             gcps = upload.parent / f"gcps-{n}.csv"
             if make_gcps_csv(upload, gcps):
@@ -419,13 +434,14 @@ def bench_synthetic(
         for label, gcps_csv in variants:
             print(f"... synthetic {n}: {label}", flush=True)
             try:
+                cfg_row = config.replace(level_with_gimbal=label != "GPS, not levelled")
                 result, out, secs = run_row(
-                    upload, names, config, gps=catalogue, flight=flight, gcps_csv=gcps_csv
+                    upload, names, cfg_row, gps=catalogue, flight=flight, gcps_csv=gcps_csv
                 )
             except ReconstructionError as exc:
                 rows.append({"set": f"synthetic-{n}", "variant": label, "error": str(exc)})
                 continue
-            if gcps_csv is None:
+            if label == "GPS":
                 times[n] = result.timings_s["cpu_total_s"]
             rows.append(
                 {

@@ -219,6 +219,7 @@ def assess(
     geom_meta = {
         "control_spread_m": list(spread) if spread else None,
         "tilt_uncertainty_deg": tilt,
+        "levelled_with_gimbal": bool((result.levelling or {}).get("applied")),
     }
     if not result.georeferenced or spread is None or tilt is None:
         out.append(CheckOutcome("control_geometry", True, "WARN", "no control to judge", geom_meta))
@@ -237,13 +238,21 @@ def assess(
             )
         )
     else:
+        lev = result.levelling or {}
+        levelled = (
+            f" (levelled with the gimbal angles of {lev.get('n_used')} photos: turned by "
+            f"{lev.get('correction_deg', 0.0):.2f} deg; GPS alone "
+            f"{lev.get('gps_tilt_uncertainty_deg', 0.0):.2f} deg)"
+            if lev.get("applied")
+            else ""
+        )
         out.append(
             CheckOutcome(
                 "control_geometry",
                 True,
                 "WARN",
                 f"control spread {spread[0]:.1f} x {spread[1]:.1f} x {spread[2]:.1f} m, "
-                f"roll uncertainty {tilt:.2f} deg",
+                f"roll uncertainty {tilt:.2f} deg{levelled}",
                 geom_meta,
             )
         )

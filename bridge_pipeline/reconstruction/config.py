@@ -7,7 +7,7 @@ from typing import Literal
 
 from bridge_pipeline.core.config import HashedConfig
 
-__all__ = ["SPARSE_PRESETS", "CoregisterConfig", "SparseConfig"]
+__all__ = ["SPARSE_PRESETS", "CoregisterConfig", "LevellingConfig", "SparseConfig"]
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]
@@ -108,6 +108,42 @@ class CoregisterConfig(HashedConfig):
 
 
 @dataclasses.dataclass(frozen=True)
+class LevellingConfig(HashedConfig):
+    """Levelling a GPS model with the gimbal's pitch and roll
+    (:func:`~bridge_pipeline.reconstruction.levelling.level_fit`): how far the gimbal is
+    trusted.
+
+    Attributes
+    ----------
+    sigma_deg : float
+        Noise of one photo's recorded pitch and roll (1 sigma, degrees).
+    bias_deg : float
+        A calibration offset of the gimbal that does not average out over the flight
+        (1 sigma, degrees); the floor of the levelling's uncertainty.
+    min_images : int
+        Photos with gimbal angles (after outliers are dropped) needed to level.
+    max_residual_deg : float
+        Photos whose up direction disagrees with the flight's by more than this are
+        outliers; when the median disagreement exceeds it the angles are not the camera's
+        attitude (e.g. relative to the airframe) and nothing is levelled.
+    """
+
+    sigma_deg: float = 0.5
+    bias_deg: float = 0.3
+    min_images: int = 5
+    max_residual_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_deg", "max_residual_deg"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"levelling {name} must be > 0, got {getattr(self, name)!r}")
+        if not self.bias_deg >= 0:
+            raise ValueError(f"levelling bias_deg must be >= 0, got {self.bias_deg!r}")
+        if self.min_images < 3:
+            raise ValueError(f"levelling min_images must be >= 3, got {self.min_images}")
+
+
+@dataclasses.dataclass(frozen=True)
 class SparseConfig(HashedConfig):
     """Settings of :func:`~bridge_pipeline.reconstruction.run_sparse`.
 
@@ -185,6 +221,11 @@ class SparseConfig(HashedConfig):
         (the co-registration is only reported).
     coregistration : CoregisterConfig
         Its pairing, matching and validity thresholds.
+    level_with_gimbal : bool
+        Level a model georeferenced from GPS alone with the gimbal pitch and roll that the
+        photos record (DJI XMP), see ``docs/reconstruction.md``, "Levelling".
+    levelling : LevellingConfig
+        How far the gimbal angles are trusted.
     """
 
     name: str = "default"
@@ -216,10 +257,16 @@ class SparseConfig(HashedConfig):
     num_threads: int = -1
     coregister: bool = True
     coregistration: CoregisterConfig = CoregisterConfig()
+    level_with_gimbal: bool = True
+    levelling: LevellingConfig = LevellingConfig()
 
     def __post_init__(self) -> None:
         if isinstance(self.coregistration, dict):  # from JSON / run config
             object.__setattr__(self, "coregistration", CoregisterConfig(**self.coregistration))
+        if isinstance(self.levelling, dict):
+            object.__setattr__(self, "levelling", LevellingConfig(**self.levelling))
+        if not isinstance(self.levelling, LevellingConfig):
+            raise ValueError(f"levelling must be a LevellingConfig, got {type(self.levelling)}")
         if not isinstance(self.coregistration, CoregisterConfig):
             raise ValueError(
                 f"coregistration must be a CoregisterConfig, got {type(self.coregistration)}"

@@ -418,7 +418,11 @@ class Georeference:
     control_spread_m : tuple of 3 float or None
         Principal standard deviations of the control positions (m).
     tilt_uncertainty_deg : float or None
-        How well the control fixes the roll about its long axis (1 sigma, degrees).
+        How well the model's vertical is known (1 sigma, degrees): the control's roll
+        uncertainty about its long axis, or after levelling the combination's.
+    levelling : dict or None
+        What levelling with the gimbal angles did
+        (:class:`~bridge_pipeline.reconstruction.levelling.LevellingResult`).
     """
 
     georeferenced: bool
@@ -436,6 +440,7 @@ class Georeference:
     gcps: dict[str, Any] | None = None
     control_spread_m: tuple[float, float, float] | None = None
     tilt_uncertainty_deg: float | None = None
+    levelling: dict[str, Any] | None = None
     vertical_reference: str = "heights as recorded by GPS (EXIF) and gcps.csv, not transformed"
     format_version: int = GEOREFERENCE_FORMAT_VERSION
 

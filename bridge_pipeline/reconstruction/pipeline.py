@@ -70,6 +70,7 @@ from bridge_pipeline.reconstruction.georef import (
     georeference_reconstruction,
     residual_stats,
 )
+from bridge_pipeline.reconstruction.levelling import LevellingResult, level_fit
 from bridge_pipeline.reconstruction.plot import plot_positions
 
 __all__ = ["LeftOutImage", "SparseResult", "read_sparse_result", "run_sparse"]
@@ -152,6 +153,7 @@ class SparseResult:
     config_name: str
     config_hash: str
     files: dict[str, str]
+    levelling: dict[str, Any] | None = None
 
     @property
     def registered_fraction(self) -> float:
@@ -203,6 +205,30 @@ def _gps_table(gps: pd.DataFrame | None, names: Sequence[str]) -> pd.DataFrame:
     table["lon"] = pd.to_numeric(g["gps_longitude"], errors="coerce")
     table["alt"] = pd.to_numeric(g["gps_altitude_m"], errors="coerce")
     return table
+
+
+def _level_with_gimbal(
+    rec: pycolmap.Reconstruction,
+    fit: ControlFit,
+    fit_names: Sequence[str],
+    gps_local: Mapping[str, np.ndarray],
+    catalogue: pd.DataFrame | None,
+    config: SparseConfig,
+) -> tuple[ControlFit, LevellingResult]:
+    """:func:`~bridge_pipeline.reconstruction.levelling.level_fit` for the fit's images,
+    with the gimbal angles of the catalogue (NaN where a photo records none)."""
+    pitch = np.full(len(fit_names), np.nan)
+    roll = np.full(len(fit_names), np.nan)
+    if catalogue is not None and {"gimbal_pitch_deg", "gimbal_roll_deg"} <= set(catalogue):
+        g = catalogue.drop_duplicates("file").set_index("file").reindex(list(fit_names))
+        pitch = pd.to_numeric(g["gimbal_pitch_deg"], errors="coerce").to_numpy(float)
+        roll = pd.to_numeric(g["gimbal_roll_deg"], errors="coerce").to_numpy(float)
+    by_name = {rec.image(i).name: rec.image(i) for i in rec.reg_image_ids()}
+    images = [by_name[n] for n in fit_names]
+    cam = np.array([im.projection_center() for im in images], dtype=float)
+    rot = np.array([im.cam_from_world().rotation.matrix() for im in images], dtype=float)
+    gps = np.array([gps_local[n] for n in fit_names], dtype=float)
+    return level_fit(fit, cam, gps, rot, pitch, roll, config.levelling)
 
 
 def _image_size(images_dir: Path, names: Sequence[str]) -> tuple[int, int]:
@@ -611,7 +637,18 @@ def run_sparse(
         ransac_max_error_m=config.gps_ransac_max_error_m,
         seed=config.seed,
     )
-    georef = _georeference(fit, fit_names, tri, used, crs, origin, has_control=crs is not None)
+    levelling = None
+    if config.level_with_gimbal and fit.local_from_sfm is not None and fit_names:
+        fit, levelling = _level_with_gimbal(rec, fit, fit_names, gps_local, gps, config)
+        log.info(
+            "sparse: levelling %s",
+            f"turned the model by {levelling.correction_deg:.2f} deg"
+            if levelling.applied
+            else f"not applied: {levelling.reason}",
+        )
+    georef = _georeference(
+        fit, fit_names, tri, used, crs, origin, has_control=crs is not None, levelling=levelling
+    )
     if fit.local_from_sfm is not None:
         rec.transform(fit.local_from_sfm.to_pycolmap())
     timings["georeference_s"] = time.perf_counter() - t
@@ -673,6 +710,7 @@ def run_sparse(
         config_name=config.name,
         config_hash=config.hash,
         files=files,
+        levelling=georef.levelling,
     )
     (out_dir / SUMMARY_FILE).write_text(json.dumps(result.to_dict(), indent=2), encoding="utf-8")
     log.info(
@@ -696,6 +734,7 @@ def _georeference(
     origin: np.ndarray | None,
     *,
     has_control: bool,
+    levelling: LevellingResult | None = None,
 ) -> Georeference:
     if not has_control or crs is None or origin is None:
         return Georeference(georeferenced=False, message=NOT_GEOREFERENCED)
@@ -730,6 +769,7 @@ def _georeference(
         gcps=gcp_rep,
         control_spread_m=fit.spread_m,
         tilt_uncertainty_deg=fit.tilt_uncertainty_deg,
+        levelling=levelling.to_dict() if levelling is not None else None,
         **crs_fields,
     )
 

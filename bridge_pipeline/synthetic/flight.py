@@ -28,7 +28,8 @@ Positions that would collide with the structure are moved out or dropped.
 
 GPS: each flight has a bias (1.2 m horizontal, 2.5 m vertical, 1 sigma per axis), a slow
 random-walk drift and per-fix noise; fixes under the deck get extra multipath noise. The
-recorded positions are what goes into EXIF; the truth keeps both.
+recorded positions are what goes into EXIF; the truth keeps both. The gimbal angles in
+the XMP are recorded with errors too (:class:`GimbalNoise`, drawn by the generator).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 from bridge_pipeline.synthetic.bridges import Scene
 from bridge_pipeline.synthetic.camera import CameraIntrinsics, look_at_cam_from_world
 
-__all__ = ["FlightOptions", "GpsNoise", "Shot", "plan_flight"]
+__all__ = ["FlightOptions", "GimbalNoise", "GpsNoise", "Shot", "plan_flight"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +57,24 @@ class GpsNoise:
     white_v_m: float = 0.6
     under_deck_h_m: float = 1.2  # extra, under the deck (multipath, fewer satellites)
     under_deck_v_m: float = 2.0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class GimbalNoise:
+    """Error of the attitude the gimbal records in each photo's XMP, degrees (1 sigma).
+
+    Pitch and roll come from the gimbal's gravity-referenced stabilisation: a small
+    per-photo error and a per-flight calibration offset. Yaw comes from the compass,
+    which is off by degrees near steel and concrete.
+    """
+
+    pitch_roll_deg: float = 0.5  # per photo, each of pitch and roll
+    pitch_roll_bias_deg: float = 0.3  # per flight, each of pitch and roll
+    yaw_deg: float = 1.0  # per photo
+    yaw_bias_deg: float = 3.0  # per flight
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -55,7 +55,7 @@ from bridge_pipeline.synthetic.camera import (
 )
 from bridge_pipeline.synthetic.defects import Defect, defects_for_dates, make_distractors
 from bridge_pipeline.synthetic.exif import build_exif, build_xmp
-from bridge_pipeline.synthetic.flight import FlightOptions, GpsNoise, Shot, plan_flight
+from bridge_pipeline.synthetic.flight import FlightOptions, GimbalNoise, GpsNoise, Shot, plan_flight
 from bridge_pipeline.synthetic.geo import (
     DEFAULT_ORIGIN,
     GeodeticOrigin,
@@ -98,7 +98,7 @@ __all__ = [
 
 log = logging.getLogger("bridge_pipeline.synthetic")
 
-GENERATOR_VERSION = "1.1"
+GENERATOR_VERSION = "1.2"
 SAMPLE_DATES = ("2025-09-16", "2026-09-15")
 _OPERATOR = "bridge_pipeline synthetic flight generator"
 
@@ -139,6 +139,8 @@ class SynthConfig:
         Side-pass standoff; derived from the overlap and image count if None.
     sensor : SensorOptions
     gps : GpsNoise
+    gimbal : GimbalNoise
+        Errors of the gimbal angles written into the XMP (the truth keeps the true ones).
     point_density_per_m2 : float
         Density of the labelled surface point sample on bridge elements.
     start_hour_local : float or None
@@ -166,6 +168,7 @@ class SynthConfig:
     standoff_m: float | None = None
     sensor: SensorOptions = dataclasses.field(default_factory=SensorOptions)
     gps: GpsNoise = dataclasses.field(default_factory=GpsNoise)
+    gimbal: GimbalNoise = dataclasses.field(default_factory=GimbalNoise)
     point_density_per_m2: float = 100.0
     start_hour_local: float | None = None
 
@@ -526,8 +529,15 @@ def _tasks(
     rec_llh = world_to_geodetic(config.origin, rec_xyz)
     r_img = _rng(config.seed, 103, k)
     lo, hi = config.sensor.blur_sigma_px
+    # recorded gimbal angles: a per-flight offset and per-photo noise (own stream, so the
+    # rest of the flight does not change with them)
+    r_att, gn = _rng(config.seed, 104, k), config.gimbal
+    pitch_bias, roll_bias = r_att.normal(0, gn.pitch_roll_bias_deg, 2)
+    yaw_bias = r_att.normal(0, gn.yaw_bias_deg)
     tasks = []
     for s, llh in zip(shots, rec_llh, strict=True):
+        d_pitch, d_roll = r_att.normal(0, gn.pitch_roll_deg, 2)
+        d_yaw = r_att.normal(0, gn.yaw_deg)
         name = f"DJI_{s.index + 1:04d}.JPG"
         capture = plan["start_local"] + dt.timedelta(seconds=s.time_s)
         ground = float(scene.terrain_height(shots[0].centre_world[None, :])[0])
@@ -553,9 +563,9 @@ def _tasks(
                     * (2.0 if s.under_deck else 1.0)
                 ),
                 "xmp": {
-                    "gimbal_yaw_deg": s.heading_deg - tn_az,
-                    "gimbal_pitch_deg": s.pitch_deg,
-                    "gimbal_roll_deg": s.roll_deg,
+                    "gimbal_yaw_deg": s.heading_deg - tn_az + yaw_bias + d_yaw,
+                    "gimbal_pitch_deg": s.pitch_deg + pitch_bias + d_pitch,
+                    "gimbal_roll_deg": s.roll_deg + roll_bias + d_roll,
                     "absolute_altitude_m": float(llh[2]),
                     "relative_altitude_m": float(s.centre_world[2] - ground),
                 },
@@ -593,6 +603,11 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
                 "heading_deg_grid": _r(s.heading_deg, 4),
                 "pitch_deg": _r(s.pitch_deg, 4),
                 "roll_deg": _r(s.roll_deg, 4),
+                "gimbal_recorded": {
+                    "yaw_deg_true_north": _r(task["xmp"]["gimbal_yaw_deg"], 4),
+                    "pitch_deg": _r(task["xmp"]["gimbal_pitch_deg"], 4),
+                    "roll_deg": _r(task["xmp"]["gimbal_roll_deg"], 4),
+                },
                 "under_deck": s.under_deck,
                 "gps_recorded": {
                     "lat_deg": task["gps"][0],

@@ -77,7 +77,7 @@ class SparseReconstructionConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("sparse_reconstruction"),
     deps=[flight_images],
-    code_version=f"1-{SPARSE_PRESETS['default'].hash[:8]}",
+    code_version=f"2-{SPARSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
     kinds={"colmap"},
     tags={"bridge_pipeline/heavy": "cpu"},
@@ -151,6 +151,11 @@ def sparse_reconstruction(
             else float("nan"),
             "left_out": MetadataValue.json([x.__dict__ for x in result.left_out][:50]),
             "pairing": result.pairing,
+            "tilt_uncertainty_deg": result.tilt_uncertainty_deg
+            if result.tilt_uncertainty_deg is not None
+            else float("nan"),
+            "levelled_with_gimbal": bool((result.levelling or {}).get("applied")),
+            "levelling": MetadataValue.json(result.levelling or {}),
             **coreg.summary(),
             "config": f"{result.config_name} ({result.config_hash[:8]})",
             "model": MetadataValue.path(str(folder / "model")),
