@@ -170,8 +170,9 @@ def stage_throughput(big: np.ndarray, n_photos: int) -> None:
             "(wall time including worker start, JPEG decoding, masks, overlays, table):"
         )
         # 1 worker runs in this process (no worker setup); 2 workers with glibc's default
-        # and with freed memory kept (core.workers.keep_freed_memory), side by side
-        runs = [(1, False), (2, True), (2, False)]
+        # and with freed memory kept (core.workers.keep_freed_memory), side by side and
+        # alternating (the machine's speed drifts)
+        runs = [(1, False), (2, True), (2, False), (2, True), (2, False)]
         for i, (workers, release) in enumerate(runs):
             env = os.environ.copy()
             if release:
