@@ -86,9 +86,13 @@ class DenseConfig(HashedConfig):
         A pixel's score for a plane is the mean NCC of its best this-many neighbours.
     plane_sparse_min_support : int
         Planes are also found in the sparse model's points (track length >= 3), which
-        reach faces the matching missed entirely; a patch there needs this many points.
+        reach faces the matching missed entirely; a plane there needs this many points.
+    plane_sparse_min_patch_support : int
+        ... each of its patches this many (a plane that shows in several places, such as
+        the bottoms of a row of girders, has a few points in each).
     plane_sparse_patch_gsd : float
-        ... and its points may be this far apart (GSD; sparse points are spaced widely).
+        ... and a patch's points may be this far apart (GSD; sparse points are spaced
+        widely).
     plane_iterations : int
         Rounds of plane detection and sweep; each round finds the planes again in the
         maps the previous one wrote, which reach further along each face.
@@ -171,6 +175,7 @@ class DenseConfig(HashedConfig):
     plane_min_ncc: float = 0.6
     plane_min_views: int = 2
     plane_sparse_min_support: int = 30
+    plane_sparse_min_patch_support: int = 5
     plane_sparse_patch_gsd: float = 100.0
     plane_iterations: int = 2
     plane_num_neighbours: int = 6
@@ -228,6 +233,11 @@ class DenseConfig(HashedConfig):
         ):
             if not getattr(self, field) > 0:
                 raise ValueError(f"{field} must be > 0, got {getattr(self, field)!r}")
+        if not 3 <= self.plane_sparse_min_patch_support <= self.plane_sparse_min_support:
+            raise ValueError(
+                "plane_sparse_min_patch_support must be >= 3 and <= plane_sparse_min_support, "
+                f"got {self.plane_sparse_min_patch_support}"
+            )
         for field in ("density_radius_m", "distance_max_m"):
             value = getattr(self, field)
             if value is not None and not value > 0:

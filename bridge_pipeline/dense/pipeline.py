@@ -408,6 +408,7 @@ def _plane_pass(
         voxel_m=gsd,
         distance_m=config.plane_distance_gsd * gsd,
         min_support=config.plane_sparse_min_support,
+        min_patch_support=config.plane_sparse_min_patch_support,
         max_planes=config.max_planes,
         margin_m=config.plane_margin_gsd * gsd,
         patch_radius_m=config.plane_sparse_patch_gsd * gsd,

@@ -111,6 +111,7 @@ def detect_planes(
     iterations: int = 1000,
     sample: int = 20000,
     patch_radius_m: float | None = None,
+    min_patch_support: int | None = None,
     seed: int = 0,
 ) -> list[Plane]:
     """Bounded planes in a point cloud, largest first.
@@ -124,7 +125,7 @@ def detect_planes(
     distance_m : float
         RANSAC inlier distance.
     min_support : int
-        A patch needs at least this many thinned points.
+        A plane needs at least this many thinned points (all its patches together).
     max_planes : int
         At most this many patches are returned.
     margin_m : float
@@ -134,6 +135,10 @@ def detect_planes(
     patch_radius_m : float or None
         A plane's inliers are split into patches of points closer than this (DBSCAN);
         ``None``: 3 voxels.
+    min_patch_support : int or None
+        A patch needs at least this many points; ``None``: ``min_support`` (every patch
+        must hold a plane's worth). Smaller values keep the pieces of a plane that shows
+        in several places, such as the bottoms of a row of girders.
     sample : int
         RANSAC runs on at most this many of the remaining points (inliers are then
         counted over all of them).
@@ -143,6 +148,7 @@ def detect_planes(
     pts = np.asarray(points, float)
     if len(pts) < min_support:
         return []
+    patch_min = min_support if min_patch_support is None else int(min_patch_support)
     o3d.utility.random.seed(seed)
     rng = np.random.default_rng(seed)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(voxel_m)
@@ -164,13 +170,13 @@ def detect_planes(
         on = rest[inliers]
         labels = np.asarray(
             o3d.geometry.PointCloud(o3d.utility.Vector3dVector(on)).cluster_dbscan(
-                eps=patch_radius_m or 3.0 * voxel_m, min_points=6
+                eps=patch_radius_m or 3.0 * voxel_m, min_points=min(6, patch_min)
             )
         )
         found = 0
         for label in np.unique(labels[labels >= 0]):
             patch = on[labels == label]
-            if len(patch) >= min_support:
+            if len(patch) >= patch_min:
                 planes.append(_fit(patch, margin_m))
                 found += 1
         failures = failures + 1 if found == 0 else 0

@@ -7,10 +7,11 @@ from dagster import AssetKey, AssetSelection, define_asset_job
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.staleness import InputCheck
 
-# Materialized on demand (launchpad, backfills), not by the per-upload job: the automatic
-# element path needs a level cloud with the deck top and soffit, and on the sample flight
-# georeferenced from GPS alone the model's tilt (up to 1.5 deg) hides the soffit from it
-# (see docs/dense.md, "Limits", and docs/elements.md).
+# Materialized on demand (launchpad, backfills), not by the per-upload job: on the sample
+# flight's dense cloud the automatic element path now runs (the sparse stage levels the
+# model with the gimbal angles), but it still invents piers where the girders' points end
+# and splits columns (see docs/dense.md, "Limits", and docs/elements.md); wrong element
+# names on defects would be worse than none.
 ON_DEMAND = ("element_labels",)
 
 # Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset

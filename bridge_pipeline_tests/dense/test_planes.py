@@ -52,6 +52,28 @@ def test_detect_planes_in_widely_spaced_points_needs_a_wide_patch_radius():
     assert len(wide) == 1 and abs(abs(wide[0].offset) - 5.0) < 1e-6
 
 
+def test_a_plane_in_several_small_patches_needs_a_small_patch_support():
+    # the bottoms of a row of five girders, 2.5 m apart: one plane z = 4.33, a few
+    # sparse points on each bottom (8 along 3 m, 40 in all), next to a wall with many
+    rng = np.random.default_rng(1)
+    bottoms = [
+        np.column_stack([np.linspace(0, 3, 8), rng.uniform(0, 0.4, 8) + 2.5 * k]) for k in range(5)
+    ]
+    bottom = np.column_stack([np.vstack(bottoms), np.full(40, 4.33)])
+    wall = _grid((0, 8), (0, 4), 0.25)
+    wall = np.column_stack([wall[:, 0], np.full(len(wall), -1.0), wall[:, 1]])
+    pts = np.vstack([bottom, wall])
+    kw = {"voxel_m": 0.01, "distance_m": 0.02, "min_support": 30, "patch_radius_m": 1.0}
+    whole = detect_planes(pts, **kw)
+    pieces = detect_planes(pts, **kw, min_patch_support=5)
+    horizontal = [p for p in pieces if abs(p.normal[2]) > 0.999]
+    assert not [p for p in whole if abs(p.normal[2]) > 0.999]  # 8 points a patch < 30
+    assert len(horizontal) == 5
+    assert all(abs(abs(p.offset) - 4.33) < 1e-6 for p in horizontal)
+    assert sorted(round(p.centre[1] / 2.5) for p in horizontal) == [0, 1, 2, 3, 4]
+    assert len(pieces) == len(whole) + 5  # the wall is found as before
+
+
 def test_detect_planes_on_too_few_points_is_empty():
     assert detect_planes(np.zeros((10, 3)), voxel_m=0.05, distance_m=0.02) == []
 
@@ -151,4 +173,8 @@ def test_config_checks_the_plane_settings():
         DenseConfig(plane_score_scale=2.0)
     with pytest.raises(ValueError, match="plane_voxel_gsd"):
         DenseConfig(plane_voxel_gsd=0.0)
+    with pytest.raises(ValueError, match="plane_sparse_min_patch_support"):
+        DenseConfig(plane_sparse_min_patch_support=2)
+    with pytest.raises(ValueError, match="plane_sparse_min_patch_support"):
+        DenseConfig(plane_sparse_min_support=10, plane_sparse_min_patch_support=12)
     assert DenseConfig().hash != DenseConfig(planes=False).hash
