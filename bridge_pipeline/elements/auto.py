@@ -33,6 +33,9 @@ __all__ = ["BridgeFrame", "auto_segment", "estimate_frame"]
 
 CLASS_UNCLASSIFIED, CLASS_GROUND, CLASS_VEGETATION, CLASS_ROAD = 1, 2, 5, 11
 
+# No pier stands within this distance of an abutment face (metres along the axis).
+PIER_CLEARANCE_M = 1.0
+
 
 class AutoSegmentError(ValueError):
     """The cloud does not show the surfaces the automatic path relies on."""
@@ -275,7 +278,13 @@ def auto_segment(
     # piers: substructure between the abutment faces
     sub = (s > s_af1 + 0.05) & (s < s_af2 - 0.05) & (at < hw + 0.3) & (z < z_sub_top)
     sub &= ~ground & (z > ground_h + 0.02)
-    piers = [r for r in _runs(s[sub], 0.1, 0.5) if r[2] >= 30]
+    # a pier stands clear of the abutments: a run of points that reaches into the band
+    # in front of an abutment face is that face (seen a little off, or its footing)
+    piers = [
+        r
+        for r in _runs(s[sub], 0.1, 0.5)
+        if r[2] >= 30 and r[0] > s_af1 + PIER_CLEARANCE_M and r[1] < s_af2 - PIER_CLEARANCE_M
+    ]
     supports = [0.5 * (a + b) for a, b, _ in piers]
     span_edges = [s0 - 1.0, *supports, s1 + 1.0]
 

@@ -9,9 +9,9 @@ from bridge_pipeline.orchestration.staleness import InputCheck
 
 # Materialized on demand (launchpad, backfills), not by the per-upload job: on the sample
 # flight's dense cloud the automatic element path now runs (the sparse stage levels the
-# model with the gimbal angles), but it still invents piers where the girders' points end
-# and splits columns (see docs/dense.md, "Limits", and docs/elements.md); wrong element
-# names on defects would be worse than none.
+# model with the gimbal angles) and names most elements, but still misses girders, and
+# where it fails the run would stop before the defects are mapped (docs/elements.md,
+# "In the pipeline").
 ON_DEMAND = ("element_labels",)
 
 # Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset

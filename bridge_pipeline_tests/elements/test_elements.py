@@ -53,6 +53,24 @@ def test_auto_path_accuracy_and_quantities(family):
     assert rows["railing"]["quantity_metric"] == pytest.approx(rail.length_m, rel=0.03)
 
 
+def _piers(elements) -> set[str]:
+    return {e.element_id.split("-")[1] for e in elements if e.element_id.startswith("pier-")}
+
+
+def test_points_in_front_of_an_abutment_face_are_not_a_pier():
+    """A dense cloud shows an abutment's face a little off (or its footing): a band of
+    points just in front of it must not become a pier of its own."""
+    scene, xyz, nrm, truth = _cloud("girder")
+    clean = segment(xyz, nrm)
+    ab = next(i for i, e in enumerate(scene.elements) if e.element_id == "abutment-1")
+    face = (truth == ab) & (np.abs(nrm[:, 2]) < 0.2)
+    ghost = xyz[face] + 0.3 * nrm[face]  # 0.3 m in front of the face, towards the span
+    noisy = segment(np.vstack([xyz, ghost]), np.vstack([nrm, nrm[face]]))
+    assert face.sum() > 100
+    assert _piers(clean.elements) == _piers(scene.elements)
+    assert _piers(noisy.elements) == _piers(clean.elements)
+
+
 @pytest.mark.parametrize(
     ("recipe", "match"),
     [

@@ -43,7 +43,7 @@ class ElementLabelsConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("element_labels"),
     deps=[georeferenced_cloud],
-    code_version=f"1-{ElementsConfig().hash[:8]}",
+    code_version=f"2-{ElementsConfig().hash[:8]}",
     group_name="elements",
     kinds={"las", "parquet"},
     description="Cloud labelled by element (LAS classification + element_id, PLY) and the "
