@@ -213,8 +213,9 @@ def level_fit(
     gimbal_sigma = math.hypot(per_photo / math.sqrt(n_used), params.bias_deg)
     z = np.array([0.0, 0.0, 1.0])
     tilt = float(_angles_deg(up[None, :], z)[0])
-    share = gps_sigma**2 / (gps_sigma**2 + gimbal_sigma**2)
-    combined = math.sqrt(1.0 / (1.0 / gps_sigma**2 + 1.0 / gimbal_sigma**2))
+    g2, b2 = max(gps_sigma, 1e-9) ** 2, max(gimbal_sigma, 1e-9) ** 2  # (exact control)
+    share = g2 / (g2 + b2)
+    combined = math.sqrt(g2 * b2 / (g2 + b2))
     # turn the model so that its vertical moves ``share`` of the way to the gimbal's
     level = _rotation_between(up, _slerp(up, z, share))
     rot = level @ sim.rotation  # SfM frame to the levelled frame (heading still GPS's)

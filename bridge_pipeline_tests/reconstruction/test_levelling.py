@@ -131,3 +131,12 @@ def test_config_validation_and_nesting():
     assert cfg.hash != SparseConfig().hash
     with pytest.raises(ValueError, match="LevellingConfig"):
         SparseConfig(levelling=3)
+
+
+def test_exact_gps_and_exact_gimbal_do_not_divide_by_zero():
+    cam, rot, gps, pitch, roll, truth = _scene(seed=2, gps_noise=(0.0, 0.0, 0.0))
+    fit = fit_control(cam, gps, np.zeros((0, 3)), np.zeros((0, 3)))
+    params = LevellingConfig(sigma_deg=1e-6, bias_deg=0.0)
+    levelled, res = level_fit(fit, cam, gps, rot, pitch, roll, params)
+    assert res.applied and math.isfinite(res.tilt_uncertainty_deg)
+    assert _tilt_deg(levelled.local_from_sfm, truth) < 1e-3
