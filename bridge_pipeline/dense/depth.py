@@ -55,12 +55,18 @@ class PinholeView:
     def centre_world(self) -> np.ndarray:
         return -self.R.T @ self.t
 
+    def rays(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Camera-frame rays ``K^-1 [u, v, 1]`` (z = 1) of pixels ``(u, v)``, shape
+        ``u.shape + (3,)``."""
+        uv1 = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
+        return uv1 @ np.linalg.inv(self.K).T
+
     def pixel_rays(self) -> np.ndarray:
-        """(height, width, 3) camera-frame rays ``K^-1 [u, v, 1]`` of every pixel (z = 1)."""
+        """(height, width, 3) camera-frame rays of every pixel (z = 1)."""
         u, v = np.meshgrid(
             np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64)
         )
-        return np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(self.K).T
+        return self.rays(u, v)
 
 
 def write_colmap_array(path: Path, array: np.ndarray) -> None:

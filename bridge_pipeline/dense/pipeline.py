@@ -337,8 +337,7 @@ def _back_project(depth: np.ndarray, view: PinholeView, *, step: int) -> np.ndar
     """Model-frame points of every ``step``-th pixel (both ways) with a depth."""
     sub = depth[::step, ::step]
     ys, xs = np.nonzero(sub > 0)
-    uv1 = np.stack([xs * step, ys * step, np.ones_like(xs)], axis=-1).astype(float)
-    cam = (uv1 @ np.linalg.inv(view.K).T) * sub[ys, xs][:, None]
+    cam = view.rays(xs * step, ys * step) * sub[ys, xs][:, None]
     return (cam - view.t) @ view.R
 
 

@@ -423,7 +423,7 @@ def _scaled_sweep(ref_gray, ref, sources, planes, depth_range_m, s, **kw) -> Pla
     on = index >= 0
     sel = index[on]
     ys, xs = np.nonzero(on)
-    rays = np.stack([xs, ys, np.ones_like(xs)], axis=-1).astype(float) @ np.linalg.inv(ref.K).T
+    rays = ref.rays(xs, ys)
     z_near, z_far = depth_range_m
     with np.errstate(divide="ignore", invalid="ignore"):
         z = -d_c[sel] / np.sum(rays * n_c[sel], axis=-1)

@@ -225,15 +225,21 @@ def principal_spread(xyz: np.ndarray) -> tuple[float, float, float]:
 # less. Only with enough fixes to estimate the spread.
 _IRLS_MIN_FIXES = 8
 _IRLS_C = 2.0
-_IRLS_ITERATIONS = 8
+IRLS_ITERATIONS = 8
+
+
+def cauchy_weights(residuals_m: np.ndarray) -> np.ndarray:
+    """Weights in (0, 1] of GPS fixes from their residual distances (metres): Cauchy at
+    ``_IRLS_C`` robust sigmas (at least 5 cm)."""
+    sigma = max(1.4826 * float(np.median(residuals_m)), 0.05)
+    return 1.0 / (1.0 + (residuals_m / (_IRLS_C * sigma)) ** 2)
 
 
 def _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp):
     """Refine ``sim`` by reweighting the GPS inliers; updates ``gps_w`` in place."""
-    for _ in range(_IRLS_ITERATIONS):
+    for _ in range(IRLS_ITERATIONS):
         r = np.linalg.norm(sim.apply(cam[inliers]) - gps[inliers], axis=1)
-        sigma = max(1.4826 * float(np.median(r)), 0.05)
-        gps_w[inliers] = w_gps / (1.0 + (r / (_IRLS_C * sigma)) ** 2)
+        gps_w[inliers] = w_gps * cauchy_weights(r)
         sim = solve(inliers, all_gcp)
     return sim
 

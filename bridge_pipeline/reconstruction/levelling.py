@@ -34,7 +34,12 @@ from typing import Any
 import numpy as np
 
 from bridge_pipeline.reconstruction.config import LevellingConfig
-from bridge_pipeline.reconstruction.georef import ControlFit, Similarity, principal_spread
+from bridge_pipeline.reconstruction.georef import (
+    IRLS_ITERATIONS,
+    ControlFit,
+    Similarity,
+    cauchy_weights,
+)
 
 __all__ = ["LevellingResult", "level_fit", "up_in_camera"]
 
@@ -93,6 +98,11 @@ def up_in_camera(pitch_deg: np.ndarray, roll_deg: np.ndarray) -> np.ndarray:
     return np.stack([-np.sin(r) * np.cos(p), -np.cos(r) * np.cos(p), np.sin(p)], axis=-1)
 
 
+def _up_in_frame(cam_from_sfm: np.ndarray, frame_from_sfm: np.ndarray, up_cam: np.ndarray):
+    """Camera-frame up directions (n, 3) in a frame: ``(R_cam R_frame^T)^T up``."""
+    return np.einsum("nji,nj->ni", cam_from_sfm @ frame_from_sfm.T, up_cam)
+
+
 def _angles_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(u @ v, -1.0, 1.0)))
 
@@ -100,7 +110,6 @@ def _angles_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def _robust_up(u: np.ndarray, max_residual_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """Mean direction of unit vectors ``u`` (n, 3) with outliers dropped; (up, used)."""
     used = np.ones(len(u), dtype=bool)
-    up = u.mean(axis=0)
     for _ in range(4):
         up = u[used].mean(axis=0)
         up /= np.linalg.norm(up)
@@ -195,8 +204,9 @@ def level_fit(
     if n_has < params.min_images:
         return skipped(f"{n_has} photo(s) record gimbal pitch and roll, {params.min_images} needed")
     # the gimbal's up, rotated into the GPS fit's local frame by each camera's orientation
-    r_cam_local = np.asarray(cam_from_sfm, dtype=float)[has] @ sim.rotation.T
-    u = np.einsum("nji,nj->ni", r_cam_local, up_in_camera(pitch[has], roll[has]))
+    cam_rot = np.asarray(cam_from_sfm, dtype=float)[has]
+    up_cam = up_in_camera(pitch[has], roll[has])
+    u = _up_in_frame(cam_rot, sim.rotation, up_cam)
     up, used = _robust_up(u, params.max_residual_deg)
     a = _angles_deg(u[used], up)
     median_a = float(np.median(a))
@@ -228,24 +238,16 @@ def level_fit(
     w = np.ones(int(inl.sum()))
     if len(p) < 2:
         return skipped("fewer than 2 GPS inliers to refit the heading")
-    for _ in range(8):  # Cauchy reweighting, as the GPS fit does
+    for _ in range(IRLS_ITERATIONS):  # the GPS fit's reweighting
         yaw_fit = _fit_scale_heading(p, gps[inl], w)
-        r = np.linalg.norm(yaw_fit.apply(p) - gps[inl], axis=1)
-        sigma = max(1.4826 * float(np.median(r)), 0.05)
-        w = 1.0 / (1.0 + (r / (2.0 * sigma)) ** 2)
+        w = cauchy_weights(np.linalg.norm(yaw_fit.apply(p) - gps[inl], axis=1))
     levelled = Similarity(yaw_fit.scale, yaw_fit.rotation @ rot, yaw_fit.translation)
     res_all = levelled.apply(cam) - gps
-    u_after = np.einsum(
-        "nji,nj->ni",
-        np.asarray(cam_from_sfm, dtype=float)[has] @ levelled.rotation.T,
-        up_in_camera(pitch[has], roll[has]),
-    )
-    a_after = _angles_deg(u_after[used], z)
+    a_after = _angles_deg(_up_in_frame(cam_rot, levelled.rotation, up_cam)[used], z)
     new_fit = dataclasses.replace(
         fit,
         local_from_sfm=levelled,
         gps_residuals_local=res_all,
-        spread_m=principal_spread(gps[inl]),
         tilt_uncertainty_deg=combined,
     )
     return new_fit, LevellingResult(
