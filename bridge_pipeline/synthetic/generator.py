@@ -98,7 +98,7 @@ __all__ = [
 
 log = logging.getLogger("bridge_pipeline.synthetic")
 
-GENERATOR_VERSION = "1.2"
+GENERATOR_VERSION = "1.3"
 SAMPLE_DATES = ("2025-09-16", "2026-09-15")
 _OPERATOR = "bridge_pipeline synthetic flight generator"
 

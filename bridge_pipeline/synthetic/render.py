@@ -27,11 +27,11 @@ Either only where that surface is the first one hit.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bridge_pipeline.synthetic.bridges import Scene
 from bridge_pipeline.synthetic.camera import CameraIntrinsics
@@ -58,6 +58,7 @@ __all__ = [
 # A crack photographs wider and darker than its opening: its walls are in shadow and its
 # edges are moist, dirty or micro-spalled. The darkened margin is drawn at half strength.
 _HALO_MM = 2.0
+_HALO_STRENGTH = 0.6
 _CRACK_DARKNESS = 0.85
 
 
@@ -778,13 +779,78 @@ def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
+# Crack pixels are shaded by the share of their area the crack covers, from a 4 x 4 grid
+# of samples each, against centre lines resampled every 0.1 px.
+_COVER_SAMPLES = 4
+_COVER_STEP_PX = 0.1
+
+
+def _cover_crack(
+    layer_d: np.ndarray,
+    layer_m: np.ndarray,
+    p: np.ndarray,
+    w_px: np.ndarray,
+    halo_px: np.ndarray,
+    val: int,
+) -> None:
+    """Shade one projected crack polyline into the darkness layer and mark its mask.
+
+    A pixel's darkness is the share of it covered by the opening (``w_px`` wide, full
+    darkness) plus ``_HALO_STRENGTH`` times the share covered by the darkened margin only
+    (``w_px + halo_px`` wide), so that across the crack the darkening integrates to
+    ``w_px + _HALO_STRENGTH * halo_px`` pixels. The mask marks the pixels whose centre lies
+    within half the opening of the centre line. Both keep their larger value where lines
+    meet.
+    """
+    H, W = layer_d.shape
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    n = np.maximum(1, np.ceil(seg / _COVER_STEP_PX)).astype(np.int64)
+    idx = np.repeat(np.arange(len(seg)), n)
+    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    line = np.concatenate([p[idx] + (p[idx + 1] - p[idx]) * frac[:, None], p[-1:]])
+    core = np.concatenate([w_px[idx] + (w_px[idx + 1] - w_px[idx]) * frac, w_px[-1:]]) / 2
+    outer = (
+        core
+        + np.concatenate([halo_px[idx] + (halo_px[idx + 1] - halo_px[idx]) * frac, halo_px[-1:]])
+        / 2
+    )
+    reach = int(np.ceil(outer.max())) + 1
+    # candidate pixels: every pixel within reach of a resampled point
+    step = max(1, int(0.5 / _COVER_STEP_PX))
+    base = np.floor(line[::step]).astype(np.int64)
+    off = np.arange(-reach, reach + 1)
+    cand = (
+        base[:, None, None, :] + np.stack(np.meshgrid(off, off, indexing="ij"), -1)[None]
+    ).reshape(-1, 2)
+    inb = (cand[:, 0] >= 0) & (cand[:, 0] < W) & (cand[:, 1] >= 0) & (cand[:, 1] < H)
+    cand = np.unique(cand[inb], axis=0)
+    if not len(cand):
+        return
+    tree = cKDTree(line)
+    g = (np.arange(_COVER_SAMPLES) + 0.5) / _COVER_SAMPLES
+    sub = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    q = (cand[:, None, :] + sub[None, :, :]).reshape(-1, 2)
+    d, j = tree.query(q, distance_upper_bound=reach + 1.0)
+    j = np.minimum(j, len(line) - 1)
+    d = d.reshape(len(cand), -1)
+    j = j.reshape(len(cand), -1)
+    cov_core = (d < core[j]).mean(axis=1)
+    cov_outer = (d < outer[j]).mean(axis=1)
+    dark = cov_core + _HALO_STRENGTH * (cov_outer - cov_core)
+    keep = dark > 0
+    cx, cy = cand[keep, 0], cand[keep, 1]
+    value = np.round(255 * np.clip(dark[keep], 0, 1)).astype(np.uint8)
+    layer_d[cy, cx] = np.maximum(layer_d[cy, cx], value)
+    dc, jc = tree.query(cand + 0.5, distance_upper_bound=reach + 1.0)
+    inside = np.isfinite(dc) & (dc < core[np.minimum(jc, len(line) - 1)])
+    layer_m[cand[inside, 1], cand[inside, 0]] = val
+
+
 def _draw_cracks(ctx, R, t, surf2d, present, mask2d, defect_px) -> np.ndarray | None:
     """Draw every visible crack polyline; returns the darkness image (uint8) or None."""
     intr = ctx.intr
     H, W = intr.height_px, intr.width_px
     dark = None
-    shift = 4
-    scale = float(1 << shift)
     scratch_d = scratch_m = None
     for sid, batch in ctx.crack_batches.items():
         if sid not in present:
@@ -825,7 +891,8 @@ def _draw_cracks(ctx, R, t, surf2d, present, mask2d, defect_px) -> np.ndarray | 
                     max(box[3], int(p[:, 1].max()) + 5),
                 ]
                 drawn = True
-                # mask: supercover of the centreline, plus the full width where > 1 px
+                # mask: supercover of the centreline (a crack below a pixel still marks the
+                # pixels it crosses); the rest of the mask and the darkness by coverage below
                 seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
                 nsub = np.maximum(1, np.ceil(seg / 0.25)).astype(np.int64)
                 idx = np.repeat(np.arange(len(seg)), nsub)
@@ -838,28 +905,7 @@ def _draw_cracks(ctx, R, t, surf2d, present, mask2d, defect_px) -> np.ndarray | 
                 rows = np.floor(pts[:, 1]).astype(np.int64)
                 inb = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)
                 layer_m[rows[inb], cols[inb]] = val
-                # darkness: keep vertices about >= 1 px apart
-                cum = np.concatenate([[0.0], np.cumsum(seg)])
-                keep = np.nonzero(np.diff(np.floor(cum / 1.0), prepend=-1) > 0)[0]
-                if keep[-1] != len(p) - 1:
-                    keep = np.append(keep, len(p) - 1)
-                q = np.round((p[keep] - 0.5) * scale).astype(np.int32)
-                wseg = 0.5 * (wp[keep[:-1]] + wp[keep[1:]])
-                wd = wseg + 0.6 * 0.5 * (hp[keep[:-1]] + hp[keep[1:]])
-                thick = np.maximum(1, np.round(wd)).astype(np.int32)
-                # darkness quantised to 1/32: runs of equal (thickness, darkness) are drawn
-                # as one polyline
-                inten = np.round(32 * np.minimum(1.0, wd / thick)).astype(np.int32)
-                change = np.flatnonzero((np.diff(thick) != 0) | (np.diff(inten) != 0)) + 1
-                bounds = [0, *change.tolist(), len(thick)]
-                for a0, b0 in itertools.pairwise(bounds):
-                    run = q[a0 : b0 + 1].reshape(-1, 1, 2)
-                    color = min(255, int(inten[a0]) * 8)
-                    cv2.polylines(layer_d, [run], False, color, int(thick[a0]), cv2.LINE_AA, shift)
-                for j in np.flatnonzero(wseg > 1.0).tolist():
-                    pa = (int(q[j, 0]), int(q[j, 1]))
-                    pb = (int(q[j + 1, 0]), int(q[j + 1, 1]))
-                    cv2.line(layer_m, pa, pb, val, max(1, round(float(wseg[j]))), cv2.LINE_8, shift)
+                _cover_crack(layer_d, layer_m, p, wp, hp, val)
         if not drawn:
             continue
         # lines are drawn up to their thickness beyond their vertices
