@@ -20,15 +20,25 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["DEFAULT_DARK_RATIO", "linear_gray", "photometric_widths"]
+__all__ = [
+    "DEFAULT_DARK_RATIO",
+    "linear_gray",
+    "median_along",
+    "photometric_widths",
+    "smooth_along",
+]
 
 DEFAULT_DARK_RATIO = 0.2
 
-_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** 2.2).astype(np.float32)
+_CODE = np.arange(256, dtype=np.float64) / 255.0
+# the sRGB transfer function, which JPEGs from drone cameras are encoded with
+_LINEAR = np.where(_CODE <= 0.04045, _CODE / 12.92, ((_CODE + 0.055) / 1.055) ** 2.4).astype(
+    np.float32
+)
 
 
 def linear_gray(gray8: np.ndarray) -> np.ndarray:
-    """8-bit grey (display-encoded) to linear intensity 0-1 (gamma 2.2)."""
+    """8-bit grey (sRGB-encoded) to linear intensity 0-1."""
     return _LINEAR[np.asarray(gray8, np.uint8)]
 
 
@@ -42,6 +52,7 @@ def photometric_widths(
     resolved_px: float = 4.0,
     margin_px: float = 2.0,
     smooth_px: int = 2,
+    flank_tolerance: float = 0.2,
 ) -> tuple[np.ndarray, float]:
     """Width (px) at each skeleton pixel of one crack from the intensity profile across it.
 
@@ -57,6 +68,10 @@ def photometric_widths(
         The mask's width there (px); the profile reaches ``margin_px`` past it.
     dark_ratio : float
         Inside-to-beside ratio of an open crack when the crack shows no resolved part.
+    flank_tolerance : float
+        Where the concrete on the two sides differs by more than this share of its level
+        (a shadow edge, another surface, a stain along one side), the profile says
+        nothing reliable about the crack: the width there is NaN.
 
     Returns
     -------
@@ -80,9 +95,17 @@ def photometric_widths(
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REFLECT,
     )
-    far = np.abs(s) >= reach - 1.5
-    b = np.median(prof[:, far], axis=1)
+    # The concrete beside the crack: the median of each flank, joined by a straight line
+    # (shading and texture change across a few pixels; one level for both sides would
+    # read a slope as darkening).
     inside = np.abs(s)[None, :] <= half[:, None]
+    left = np.where((s[None, :] < 0) & ~inside, prof, np.nan)
+    right = np.where((s[None, :] > 0) & ~inside, prof, np.nan)
+    b_left = np.nanmedian(left, axis=1)
+    b_right = np.nanmedian(right, axis=1)
+    b = 0.5 * (b_left + b_right)
+    slope = (b_right - b_left) / (reach + half)  # flank centres at +-(reach + half) / 2
+    b_at = b[:, None] + slope[:, None] * s[None, :]
     resolved = np.asarray(mask_width_px) >= resolved_px
     ratio = dark_ratio
     if resolved.sum() >= 5:
@@ -90,16 +113,52 @@ def photometric_widths(
         r = np.min(prof[resolved][:, centre], axis=1) / np.maximum(b[resolved], 1e-6)
         ratio = float(np.clip(np.median(r), 0.0, 0.8))
     depth = np.maximum(b * (1.0 - ratio), 1e-6)
-    frac = np.clip((b[:, None] - prof) / depth[:, None], 0.0, 1.0) * inside
+    # Clipped on both sides: clipping texture noise at zero alone would add to every width.
+    frac = np.clip((b_at - prof) / depth[:, None], -1.0, 1.0) * inside
     w = frac.sum(axis=1) * 0.5
-    if smooth_px > 0 and k > 1:
-        h, wd = int(ys.max()) + smooth_px + 2, int(xs.max()) + smooth_px + 2
-        acc = np.zeros((h, wd), np.float32)
-        cnt = np.zeros((h, wd), np.float32)
-        acc[ys, xs] = w
-        cnt[ys, xs] = 1.0
-        size = (2 * smooth_px + 1, 2 * smooth_px + 1)
-        acc = cv2.boxFilter(acc, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        cnt = cv2.boxFilter(cnt, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        w = acc[ys, xs] / np.maximum(cnt[ys, xs], 1.0)
-    return w.astype(float), ratio
+    w[np.abs(b_right - b_left) > flank_tolerance * np.maximum(b, 1e-6)] = np.nan
+    if smooth_px > 0 and np.isnan(w).any():
+        return median_along(w, (ys, xs), smooth_px), ratio
+    return smooth_along(w, (ys, xs), smooth_px), ratio
+
+
+def smooth_along(
+    values: np.ndarray, skel_yx: tuple[np.ndarray, np.ndarray], half_px: int
+) -> np.ndarray:
+    """Mean of ``values`` over the skeleton pixels within a ``2 * half_px + 1`` square of
+    each skeleton pixel: along a crack, a running mean over about that many pixels."""
+    ys, xs = (np.asarray(a) for a in skel_yx)
+    w = np.asarray(values, float)
+    if half_px <= 0 or len(w) < 2:
+        return w.astype(float)
+    h, wd = int(ys.max()) + half_px + 2, int(xs.max()) + half_px + 2
+    acc = np.zeros((h, wd), np.float32)
+    cnt = np.zeros((h, wd), np.float32)
+    acc[ys, xs] = w
+    cnt[ys, xs] = 1.0
+    size = (2 * half_px + 1, 2 * half_px + 1)
+    acc = cv2.boxFilter(acc, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    cnt = cv2.boxFilter(cnt, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    return (acc[ys, xs] / np.maximum(cnt[ys, xs], 1.0)).astype(float)
+
+
+def median_along(
+    values: np.ndarray, skel_yx: tuple[np.ndarray, np.ndarray], half_px: int
+) -> np.ndarray:
+    """Median of ``values`` over the ``2 * half_px + 1`` skeleton pixels nearest each
+    skeleton pixel: along a crack, a running median over about that many pixels. Unlike
+    a mean, a junction, a stain or a shadow edge under a few pixels does not move it."""
+    from scipy.spatial import cKDTree
+
+    ys, xs = (np.asarray(a) for a in skel_yx)
+    w = np.asarray(values, float)
+    k = min(2 * half_px + 1, len(w))
+    if half_px <= 0 or k < 2:
+        return w.astype(float)
+    pts = np.stack([xs, ys], axis=1).astype(float)
+    dist, idx = cKDTree(pts).query(pts, k=k)
+    near = np.where(dist <= half_px + 0.5, w[idx], np.nan)
+    out = np.full(len(w), np.nan)
+    some = np.isfinite(near).any(axis=1)
+    out[some] = np.nanmedian(near[some], axis=1)
+    return out

@@ -14,7 +14,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "MAPPING_METHODS", "MAPPING_PRESETS", "MappingConfig"]
 
 # Bump when a change of code (not of parameters) changes the mapped defects.
-CODE_VERSION = "mapping-2"
+CODE_VERSION = "mapping-3"
 
 MAPPING_METHODS = ("zbuffer", "nearest")
 
@@ -71,6 +71,14 @@ class MappingConfig(HashedConfig):
     dark_ratio : float
         Inside-to-beside brightness of an open crack, for photometric widths of cracks
         too thin to show their inside (:mod:`bridge_pipeline.defects.widths`).
+    width_window_mm : float
+        Crack widths are taken as the running median along the crack over this length on
+        the surface (at least 5 pixels) before the maximum is taken, about the span a
+        comparator card is read over: a junction, a stain or a pore under a few pixels
+        does not make the maximum.
+    max_width_quantile : float
+        The reported maximum width is this quantile of the averaged widths along the
+        crack (1.0: the largest).
     border_px : int
         An observation within this many pixels of the photo's edge is ``truncated``: it is
         used for position but not for length or area when a complete view exists.
@@ -90,6 +98,8 @@ class MappingConfig(HashedConfig):
     merge_cell_mm: float = 20.0
     width_method: Literal["mask", "photometric"] = "mask"
     dark_ratio: float = 0.2
+    width_window_mm: float = 10.0
+    max_width_quantile: float = 0.95
     border_px: int = 3
 
     HASH_DIGITS: ClassVar[int] = 16
@@ -107,6 +117,7 @@ class MappingConfig(HashedConfig):
             "plane_inlier_m",
             "merge_distance_m",
             "merge_cell_mm",
+            "width_window_mm",
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -116,6 +127,10 @@ class MappingConfig(HashedConfig):
             )
         if not 0.0 <= self.dark_ratio < 1.0:
             raise ValueError(f"dark_ratio must be in [0, 1), got {self.dark_ratio}")
+        if not 0.5 <= self.max_width_quantile <= 1.0:
+            raise ValueError(
+                f"max_width_quantile must be in [0.5, 1], got {self.max_width_quantile}"
+            )
         if self.min_plane_points < 3:
             raise ValueError(f"min_plane_points must be >= 3, got {self.min_plane_points}")
         if not 0.0 < self.max_incidence_deg <= 90.0:

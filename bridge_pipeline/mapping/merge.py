@@ -120,6 +120,20 @@ def _median(values: Sequence[float]) -> float:
     return float(np.median(a)) if len(a) else float("nan")
 
 
+# A width is read to about a pixel: the widths of a crack come from its finest views,
+# those within this factor of the finest view's GSD.
+WIDTH_GSD_RATIO = 1.25
+
+
+def _finest(views: Sequence[Observation]) -> list[Observation]:
+    """The views with a width whose GSD is within ``WIDTH_GSD_RATIO`` of the finest one."""
+    measured = [o for o in views if math.isfinite(o.max_width_mm)]
+    if not measured:
+        return list(views)
+    best = min(o.gsd_mm for o in measured)
+    return [o for o in measured if o.gsd_mm <= WIDTH_GSD_RATIO * best]
+
+
 def merge_observations(
     observations: Sequence[Observation], config: MappingConfig | None = None
 ) -> list[MappedDefect]:
@@ -167,8 +181,9 @@ def merge_observations(
                 length = max(o.length_m for o in obs)
             centroid = skel_pts.mean(axis=0)
             polyline = order_points(skel_pts)
-            max_w = _median([o.max_width_mm for o in full])
-            mean_w = _median([o.mean_width_mm for o in full])
+            fine = _finest(full)
+            max_w = _median([o.max_width_mm for o in fine])
+            mean_w = _median([o.mean_width_mm for o in fine])
             area = length * mean_w / 1000.0 if math.isfinite(mean_w) else float("nan")
             extent_pts = skel_pts
         else:

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bridge_pipeline.defects.measure import skeletonize
-from bridge_pipeline.defects.widths import linear_gray, photometric_widths
+from bridge_pipeline.defects.widths import linear_gray, median_along, photometric_widths
 from bridge_pipeline.mapping.config import MappingConfig
 from bridge_pipeline.mapping.project import (
     CameraView,
@@ -192,6 +192,7 @@ def _measure(
         dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
         w_px = np.maximum(2.0 * dist[sy, sx] - 1.0, 1.0)
         n_img = _across_directions(comp, sy, sx)
+        half_px = max(2, round(0.5 * config.width_window_mm / max(1000.0 * gsd_m, 1e-6)))
         if gray is not None:
             pad = int(np.ceil(w_px.max() / 2.0)) + 8
             gy0, gx0 = max(y0 - pad, 0), max(x0 - pad, 0)
@@ -202,12 +203,17 @@ def _measure(
                 n_img,
                 2.0 * dist[sy, sx],
                 dark_ratio=config.dark_ratio,
+                smooth_px=0,
             )
         scale = across_scale(uv, n_img)
         widths_mm = 1000.0 * w_px * scale
         ok = np.isfinite(widths_mm)
-        max_w = float(widths_mm[ok].max()) if ok.any() else math.nan
-        mean_w = float(widths_mm[ok].mean()) if ok.any() else math.nan
+        if ok.any():
+            along = median_along(widths_mm[ok], (sy[ok], sx[ok]), half_px)
+            max_w = float(np.nanquantile(along, config.max_width_quantile))
+            mean_w = float(widths_mm[ok].mean())
+        else:
+            max_w = mean_w = math.nan
         samples = pts[np.isfinite(pts).all(axis=1)]
         outline = samples  # a merged crack gets its ordered centre line in merge
         # Along the crack on the surface, not per pixel (an oblique view crowds the far end).

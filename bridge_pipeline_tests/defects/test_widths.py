@@ -6,7 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from bridge_pipeline.defects.widths import linear_gray, photometric_widths
+from bridge_pipeline.defects.widths import (
+    linear_gray,
+    median_along,
+    photometric_widths,
+    smooth_along,
+)
 
 
 def _crack_image(width_px: float, *, blur: float = 0.0, dark: float = 0.2, angle_deg: float = 0.0):
@@ -68,3 +73,60 @@ def test_empty_skeleton():
         np.zeros(0),
     )
     assert w.shape == (0,) and ratio > 0
+
+
+def test_texture_noise_does_not_add_to_the_width():
+    """Concrete texture beside a thin crack is as often lighter as darker than its
+    surroundings: on average it must not add to the width (clipping the darkening at
+    zero made it read 0.1 px wider here)."""
+    img = _crack_image(0.4)
+    xs = np.arange(8, 56)
+    ys = np.full(len(xs), 32)
+    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+
+    def mean_width(photo):
+        w, _ = photometric_widths(
+            linear_gray(photo), (ys, xs), across, np.full(len(xs), 1.0), smooth_px=0
+        )
+        assert np.isfinite(w).mean() > 0.8
+        return float(np.nanmean(w))
+
+    clean = mean_width(img)
+    noisy = []
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        noise = cv2.GaussianBlur(rng.normal(0.0, 14.0, img.shape).astype(np.float32), (0, 0), 0.7)
+        noisy.append(mean_width(np.clip(img + noise, 0, 255).astype(np.uint8)))
+    assert abs(np.mean(noisy) - clean) < 0.05, (np.mean(noisy), clean)
+
+
+def test_widths_are_averaged_along_the_crack():
+    ys = np.full(9, 5)
+    xs = np.arange(9)
+    values = np.array([1.0, 1, 1, 1, 5, 1, 1, 1, 1])
+    out = smooth_along(values, (ys, xs), 2)
+    assert out[4] == pytest.approx(9.0 / 5.0)
+    assert out[0] == pytest.approx(1.0)
+    assert np.array_equal(smooth_along(values, (ys, xs), 0), values)
+
+
+def test_running_median_ignores_a_short_spike():
+    ys = np.full(21, 5)
+    xs = np.arange(21)
+    values = np.ones(21)
+    values[10:12] = 9.0  # a junction or a stain: two pixels
+    out = median_along(values, (ys, xs), 3)
+    assert np.allclose(out, 1.0)
+    assert smooth_along(values, (ys, xs), 3)[10] > 2.0  # a running mean does not
+
+
+def test_a_crack_along_a_shadow_edge_gives_no_width():
+    img = _crack_image(0.6).astype(np.float32)
+    img[:31, :] *= 0.6  # one side of the crack in shadow
+    xs = np.arange(12, 52)
+    ys = np.full(len(xs), 32)
+    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    w, _ = photometric_widths(
+        linear_gray(img.astype(np.uint8)), (ys, xs), across, np.full(len(xs), 1.0)
+    )
+    assert np.isnan(w).all()

@@ -256,3 +256,34 @@ def test_hidden_cells_fills_a_hole_but_not_a_silhouette_or_a_slope():
     z = np.full((40, 40), 3.0)
     z[17:23, 17:23] = 10.0
     assert hidden_cells(z, 1, occlusion_cells=9)[17:23, 17:23].all()
+
+
+def test_merged_widths_come_from_the_finest_views():
+    # Widths are read to about a pixel: a view from twice as far must not pull the
+    # merged width towards its coarser reading.
+    rng = np.random.default_rng(6)
+    xyz, lab = _wall(3.0, (-2, 2), (0, 3), 0.01, 0, rng=rng)
+    cloud = Cloud(xyz, lab)
+    p0, p1 = (-0.15, 3.0, 1.3), (0.15, 3.0, 1.4)
+    obs_all = []
+    for name, y in (("near", 1.5), ("far", -1.0), ("far2", -1.2)):
+        view = _view(name, (0, y, 1.35), (0, 3, 1.35))
+        mask = _crack_mask(view, p0, p1, 0.004)
+        obs, _ = observe_image(view, mask, _rows(mask, name), cloud, MappingConfig())
+        assert len(obs) == 1 and not obs[0].truncated
+        obs_all += obs
+    near = obs_all[0]
+    assert min(o.gsd_mm for o in obs_all[1:]) > 1.25 * near.gsd_mm
+    assert all(o.max_width_mm != near.max_width_mm for o in obs_all[1:])
+    merged = merge_observations(obs_all, MappingConfig())
+    assert len(merged) == 1
+    assert merged[0].max_width_mm == near.max_width_mm
+    assert merged[0].mean_width_mm == near.mean_width_mm
+
+
+def test_width_options_are_validated():
+    with pytest.raises(ValueError, match="max_width_quantile"):
+        MappingConfig(max_width_quantile=0.2)
+    with pytest.raises(ValueError, match="width_window_mm"):
+        MappingConfig(width_window_mm=0.0)
+    assert MappingConfig().hash != MappingConfig(max_width_quantile=1.0).hash
