@@ -11,7 +11,9 @@ truth, so that the figures measure the mapping and nothing upstream of it:
   ``measure_defects``, typed by the truth); ``--detector`` adds rows with the defect
   stage's detector on the photos (end to end from the photos, poses and cloud still true).
 
-Each set runs the mapping stage with the z-buffer method (mask and photometric widths)
+Each set runs the mapping stage with the z-buffer method (mask and photometric widths,
+and photometric widths calibrated to simulated comparator readings, ``--gauges`` cracks
+per date: :func:`write_gauges`)
 and, on the truth masks, the report's nearest-projected-point method (``--methods``),
 and prints one table::
 
@@ -32,6 +34,9 @@ Figures, over the truth defects seen in at least one photo (>= 20 mask px):
   some truth mask marks: a crack rising from a girder's soffit round its edge is often
   photographed on one face only).
 - ``width_mm``: median |mapped max width - true max width| (cracks), ``width_p90``.
+  ``width_1mm`` (``_p90``, ``_n``): the same over the cracks whose finest view has a GSD
+  of at most ``FINE_GSD_MM`` (the floor is set "at about 1 mm GSD"; the flight's views
+  range from 1.1 to 6 mm); ``width_1mm_bias`` the median signed error there.
 - ``element``: share of mapped defects on a truth defect that name its element.
 - ``hidden``: mapped defects whose centroid is farther than 5 cm from every true surface
   of their element (mapped onto another surface).
@@ -217,6 +222,57 @@ def _truth_table(upload: Path, min_px: int = 20) -> list[dict]:
     return out
 
 
+BORDER_PX = 100
+
+
+def write_gauges(upload: Path, sparse: Path, truth: list[dict], n: int, seed: int, out: Path):
+    """``crack_gauges.csv`` as an inspector would take it: ``n`` cracks drawn at random
+    (``seed``), each read once with a comparator card at its widest point (to the card's
+    0.05 mm steps) and marked on the closest photo whose truth mask shows that point at
+    least ``BORDER_PX`` from the photo's edge.
+    Returns the truth ids read."""
+    from bridge_pipeline.mapping import views_from_reconstruction
+    from bridge_pipeline.reconstruction import load_sparse_model
+
+    views = views_from_reconstruction(load_sparse_model(sparse).reconstruction)
+    masks: dict[str, np.ndarray] = {}
+    cracks = [t for t in truth if t["kind"] == "crack"]
+    rng = np.random.default_rng(seed)
+    lines, read = ["image,x_px,y_px,width_mm"], []
+    for k in rng.permutation(len(cracks)):
+        if len(read) >= n:
+            break
+        t = cracks[k]
+        best = None
+        for line, widths in zip(t["polylines_world_m"], t["widths_mm"], strict=True):
+            i = int(np.argmax(widths))
+            if best is None or widths[i] > best[1]:
+                best = (np.asarray(line[i], float), float(widths[i]))
+        xyz, width = best
+        chosen = None
+        for name, v in views.items():
+            cam = v.to_camera(xyz[None])
+            if cam[0, 2] <= 0:
+                continue
+            x, y = np.asarray(v.camera.img_from_cam(cam), float)[0]
+            if not (BORDER_PX <= x < v.width - BORDER_PX and BORDER_PX <= y < v.height - BORDER_PX):
+                continue
+            if name not in masks:
+                masks[name] = cv2.imread(str(upload / "_truth" / "masks" / f"{name}.png"),
+                                         cv2.IMREAD_UNCHANGED)  # fmt: skip
+            if masks[name][int(y), int(x)] != t["mask_value"]:
+                continue
+            if chosen is None or cam[0, 2] < chosen[0]:
+                chosen = (cam[0, 2], name, x, y)
+        if chosen is None:
+            continue
+        _, name, x, y = chosen
+        lines.append(f"{name}.JPG,{x:.1f},{y:.1f},{max(0.05, round(width / 0.05) * 0.05):.2f}")
+        read.append(t["defect_id"])
+    out.write_text("\n".join(lines) + "\n")
+    return read
+
+
 def _element_surfaces(upload: Path):
     """Per element id: a scene to measure distances to that element's true surfaces."""
     import open3d as o3d
@@ -231,8 +287,11 @@ def _element_surfaces(upload: Path):
     return scenes
 
 
-def score(mapped: pd.DataFrame, truth: list[dict], scenes) -> tuple[dict, dict]:
-    """Figures of one mapping run and, per truth defect id, its mapped length."""
+def score(
+    mapped: pd.DataFrame, truth: list[dict], scenes, gauged: frozenset = frozenset()
+) -> tuple[dict, dict]:
+    """Figures of one mapping run and, per truth defect id, its mapped length. Width
+    figures leave out the cracks in ``gauged`` (read on site and used to calibrate)."""
     import open3d as o3d
 
     assign: dict[int, list[int]] = {}
@@ -258,6 +317,7 @@ def score(mapped: pd.DataFrame, truth: list[dict], scenes) -> tuple[dict, dict]:
             assign.setdefault(best, []).append(i)
             assigned_to[i] = best
     cen_err, vis_cen, len_err, vis_err, w_err, el_ok, el_n = [], [], [], [], [], 0, 0
+    w_fine: list[float] = []
     lengths = {}
     for t in truth:
         idx = assign.get(t["defect_id"], [])
@@ -277,7 +337,11 @@ def score(mapped: pd.DataFrame, truth: list[dict], scenes) -> tuple[dict, dict]:
                 len_err.append(abs(L.sum() - t["length_m"]) / t["length_m"])
                 if t["visible_length_m"] > 0.05:
                     vis_err.append(abs(L.sum() - t["visible_length_m"]) / t["visible_length_m"])
-                w_err.append(abs(float(rows["max_width_mm"].max()) - t["max_width_mm"]))
+                if t["defect_id"] not in gauged:
+                    dw = float(rows["max_width_mm"].max()) - t["max_width_mm"]
+                    w_err.append(abs(dw))
+                    if float(rows["gsd_mm"].min()) <= FINE_GSD_MM:
+                        w_fine.append(dw)
                 cen_err.append(np.linalg.norm(c - t["centroid"]))
                 if t["visible_centroid"] is not None:
                     vis_cen.append(np.linalg.norm(c - t["visible_centroid"]))
@@ -316,10 +380,17 @@ def score(mapped: pd.DataFrame, truth: list[dict], scenes) -> tuple[dict, dict]:
         "vis_len_p90": p90(vis_err),
         "width_mm": med(w_err),
         "width_p90": p90(w_err),
+        "width_1mm": med([abs(e) for e in w_fine]),
+        "width_1mm_p90": p90([abs(e) for e in w_fine]),
+        "width_1mm_bias": med(w_fine),
+        "width_1mm_n": len(w_fine),
         "element": el_ok / max(el_n, 1),
         "hidden": hidden,
     }
     return figs, lengths
+
+
+FINE_GSD_MM = 1.5
 
 
 def _truth_ids(mapped: pd.DataFrame, truth: list[dict]) -> dict[str, str]:
@@ -435,9 +506,15 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="zbuffer,nearest")
     ap.add_argument("--detector", action="store_true", help="also rows with detector masks")
     ap.add_argument(
+        "--gauges", type=int, default=5,
+        help="cracks read on site per date to calibrate photometric widths (0: no such row); "
+        "width figures of every row leave them out",
+    )  # fmt: skip
+    ap.add_argument(
         "--timing", action="store_true",
         help="only time the stage (truth masks) with 1 and 2 worker processes",
     )  # fmt: skip
+    ap.add_argument("--gauge-seed", type=int, default=1, help="which cracks are read on site")
     args = ap.parse_args(argv)
 
     from bridge_pipeline.mapping import MappingConfig, run_mapping
@@ -474,6 +551,13 @@ def main(argv=None) -> int:
                     process_images(sorted(up.glob("*.JPG")), ddir, workers=2)
             runs = [(m, "mask") for m in args.methods.split(",")]
             runs.insert(1, ("zbuffer", "photometric"))
+            gauges_csv = st / "crack_gauges.csv"
+            gauged: frozenset = frozenset()
+            if args.gauges > 0:
+                gauged = frozenset(
+                    write_gauges(up, sparse, truth, args.gauges, args.gauge_seed, gauges_csv)
+                )
+                runs.insert(2, ("zbuffer", "gauged"))
             if masks == "detector":  # the report's method on the truth masks says enough
                 runs = [r for r in runs if r[0] != "nearest"]
             for method, widths in runs:
@@ -482,10 +566,17 @@ def main(argv=None) -> int:
                     import shutil
 
                     shutil.rmtree(out)
-                cfg = MappingConfig(method=method, width_method=widths)
+                cfg = MappingConfig(
+                    method=method, width_method="photometric" if widths == "gauged" else widths
+                )
+                gcsv = gauges_csv if widths == "gauged" else None
                 res = run_mapping(sparse, st / "no_cloud", ddir, out, elements_dir=cloud,
-                                  images_dir=up, config=cfg)  # fmt: skip
-                figs, lens = score(res.defects, truth, scenes)
+                                  images_dir=up, config=cfg, gauges_csv=gcsv)  # fmt: skip
+                figs, lens = score(res.defects, truth, scenes, gauged)
+                if widths == "gauged":
+                    cal = res.summary["width_calibration"]
+                    figs.update(offset_mm=cal["offset_mm"], gauges_used=cal["used"],
+                                gauge_resid_mm=cal["residual_median_mm"])  # fmt: skip
                 lengths[(up.name, masks, method, widths)] = lens
                 s = res.summary
                 row = {"date": up.name, "masks": masks, "method": method, "widths": widths,

@@ -6,6 +6,7 @@ Layout::
         *.jpg | *.jpeg | *.png | *.tif | *.tiff   images (any case, subfolders allowed)
         flight.json                          optional: bridge name, EPSG, operator, UAV, notes
         gcps.csv                             optional: ground control points
+        crack_gauges.csv                     optional: crack widths read on site
         _READY                               written last; the upload is complete
         _truth/, _*, .*                      ignored by ingestion (e.g. synthetic ground truth)
 

@@ -5,6 +5,15 @@ Pure domain code (no Dagster). ``run_mapping`` is the stage entry point.
 """
 
 from bridge_pipeline.mapping.config import CODE_VERSION, MAPPING_PRESETS, MappingConfig
+from bridge_pipeline.mapping.gauges import (
+    GAUGES_FILE,
+    GaugeError,
+    WidthCalibration,
+    calibrate_defects,
+    fit_width_calibration,
+    read_crack_gauges,
+    widths_at_marks,
+)
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
 from bridge_pipeline.mapping.observe import Cloud, Observation, observe_image
 from bridge_pipeline.mapping.project import (
@@ -31,24 +40,31 @@ __all__ = [
     "CODE_VERSION",
     "DEFECTS3D_COLUMNS",
     "DEFECTS3D_FILE",
+    "GAUGES_FILE",
     "MAPPING_PRESETS",
     "CameraView",
     "Cloud",
     "FrontBuffer",
+    "GaugeError",
     "MappedDefect",
     "MappingConfig",
     "MappingError",
     "MappingResult",
     "Observation",
+    "WidthCalibration",
+    "calibrate_defects",
     "defects3d_table",
     "fit_plane",
+    "fit_width_calibration",
     "front_buffer",
     "lift_pixels",
     "load_cloud",
     "merge_observations",
     "observe_image",
     "project_cloud",
+    "read_crack_gauges",
     "read_defects3d",
     "run_mapping",
     "views_from_reconstruction",
+    "widths_at_marks",
 ]

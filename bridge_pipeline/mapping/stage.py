@@ -29,6 +29,14 @@ from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.core.workers import n_workers as count_workers
 from bridge_pipeline.core.workers import one_thread_per_process
 from bridge_pipeline.mapping.config import CODE_VERSION, MappingConfig
+from bridge_pipeline.mapping.gauges import (
+    GAUGES_FILE,
+    GaugeError,
+    calibrate_defects,
+    fit_width_calibration,
+    read_crack_gauges,
+    widths_at_marks,
+)
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
 from bridge_pipeline.mapping.observe import Cloud, Observation, observe_image
 from bridge_pipeline.mapping.project import views_from_reconstruction
@@ -131,6 +139,24 @@ def _worker_init(sparse_dir: Path, cloud: Cloud, cfg: MappingConfig, defects_dir
 def _map_photo_in_worker(job: tuple[str, list[dict]]):
     assert _WORKER is not None, "worker not initialised"
     return _map_photo(_WORKER, *job)
+
+
+def _reading_rows(
+    gauges: pd.DataFrame, photo_mm: dict[int, tuple[float, float]]
+) -> list[dict[str, Any]]:
+    rows = []
+    for r in gauges.itertuples(index=False):
+        got = photo_mm.get(int(r.reading))
+        rows.append(
+            {
+                "reading": int(r.reading),
+                "image": r.image,
+                "width_mm": float(r.width_mm),
+                "photo_width_mm": None if got is None else round(float(got[0]), 3),
+                "gsd_mm": None if got is None else round(float(got[1]), 3),
+            }
+        )
+    return rows
 
 
 def _element_rows(elements: pd.DataFrame | None) -> dict[int, dict[str, Any]]:
@@ -271,6 +297,7 @@ def run_mapping(
     *,
     elements_dir: Path | None = None,
     images_dir: Path | None = None,
+    gauges_csv: Path | None = None,
     config: MappingConfig | None = None,
     workers: int | None = None,
     progress: Callable[[int, int, str], None] | None = None,
@@ -292,6 +319,11 @@ def run_mapping(
         element) when it exists.
     images_dir : Path, optional
         The photos (``<name>.*``), read when ``config.width_method`` is ``photometric``.
+    gauges_csv : Path, optional
+        The upload's ``crack_gauges.csv`` (site readings of crack widths,
+        :mod:`bridge_pipeline.mapping.gauges`). With photometric widths they calibrate
+        every crack's widths (one offset, mm); with mask widths they are compared only.
+        ``mapping.json`` has each reading and the width the photos gave there.
     workers : int, optional
         Processes mapping photos in parallel (default: the cores, at most 4; 1 maps in this
         process). Each worker loads the model and receives the cloud once.
@@ -328,6 +360,15 @@ def run_mapping(
     }
     per_image_s: list[float] = []
     io_s = 0.0
+    gauges, gauge_problem = None, ""
+    calibrating = cfg.width_method == "photometric" and images_dir is not None
+    if gauges_csv is not None and Path(gauges_csv).is_file():
+        try:
+            gauges = read_crack_gauges(Path(gauges_csv))
+        except GaugeError as exc:
+            if calibrating:  # the widths would be wrong by the margin: stop
+                raise MappingError(str(exc)) from exc
+            gauge_problem = str(exc)  # mask widths only compare to them: note and go on
     names = sorted(table["image"].unique()) if len(table) else []
     jobs = []
     for name, group in table.groupby("image", sort=True) if len(table) else ():
@@ -342,7 +383,7 @@ def run_mapping(
     )
     n_workers = count_workers(workers, len(jobs))
     if n_workers == 1:
-        results = (_map_photo(ctx, name, rows) for name, rows in jobs)
+        results = (_map_photo(ctx, *job) for job in jobs)
         pool = None
     else:
         import concurrent.futures
@@ -377,6 +418,25 @@ def run_mapping(
     t2 = time.perf_counter()
     merged = merge_observations(observations, cfg)
     t_merge = time.perf_counter() - t2
+    if gauges is not None:
+        photo_mm = widths_at_marks(gauges, views, merged)
+        if calibrating:
+            try:
+                calibration = fit_width_calibration(gauges, photo_mm)
+            except GaugeError as exc:
+                raise MappingError(str(exc)) from exc
+            merged = calibrate_defects(merged, calibration)
+            gauge_summary: dict[str, Any] = {"applied": True, **calibration.to_dict()}
+        else:
+            gauge_summary = {
+                "applied": False,
+                "why": "mask widths are not calibrated (use the photometric preset)",
+                "readings": _reading_rows(gauges, photo_mm),
+            }
+    elif gauge_problem:
+        gauge_summary = {"applied": False, "why": f"{GAUGES_FILE} not read: {gauge_problem}"}
+    else:
+        gauge_summary = {"applied": False, "why": f"no {GAUGES_FILE} in the upload"}
     df = defects3d_table(merged, elements, model.georeference)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -404,6 +464,7 @@ def run_mapping(
         "width_method": cfg.width_method
         if images_dir is not None or cfg.width_method == "mask"
         else "mask (no photos given)",
+        "width_calibration": gauge_summary,
         "cloud_source": cloud_source,
         "cloud_points": len(cloud.xyz),
         "georeferenced": bool(geo.georeferenced),

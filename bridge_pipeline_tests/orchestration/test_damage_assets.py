@@ -145,6 +145,25 @@ def test_mapped_defects_lands_the_crack_on_its_girder(instance, tmp_path, damage
     assert meta["defects"].value == 1
     summary = json.loads((folder / "mapping.json").read_text())
     assert summary["cloud_source"] == "element_labels"
+    assert summary["width_calibration"] == {
+        "applied": False,
+        "why": "no crack_gauges.csv in the upload",
+    }
+    assert meta["width_method"].value == "mask"
+
+
+def test_a_broken_gauge_file_does_not_stop_mask_widths(instance, tmp_path, damage_store):
+    from bridge_pipeline.orchestration.assets import mapped_defects
+
+    store, key, _, _ = damage_store
+    upload = store.stage_dir(key, "flight_images")
+    upload.mkdir(parents=True, exist_ok=True)
+    (upload / "crack_gauges.csv").write_text("image,width_mm\nDJI_0001.JPG,0.3\n")
+    result = _materialize(instance, tmp_path, [mapped_defects])
+    assert result.success
+    summary = json.loads((store.stage_dir(key, "mapped_defects") / "mapping.json").read_text())
+    why = summary["width_calibration"]["why"]
+    assert why.startswith("crack_gauges.csv not read") and "missing column(s) x_px, y_px" in why
 
 
 def test_damage_cubes_and_exports_from_the_mapped_crack(instance, tmp_path, damage_store):

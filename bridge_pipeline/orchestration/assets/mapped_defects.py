@@ -19,7 +19,7 @@ from dagster import (
 )
 from pydantic import Field
 
-from bridge_pipeline.mapping import MAPPING_PRESETS, MappingError, run_mapping
+from bridge_pipeline.mapping import GAUGES_FILE, MAPPING_PRESETS, MappingError, run_mapping
 from bridge_pipeline.orchestration.assets.defect_masks import STAGE as DEFECTS_STAGE
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
 from bridge_pipeline.orchestration.assets.dense_reconstruction import (
@@ -76,6 +76,7 @@ def mapped_defects(
                 out,
                 elements_dir=elements,
                 images_dir=st.stage_dir(key, IMAGES_STAGE) / "images",
+                gauges_csv=st.stage_dir(key, IMAGES_STAGE) / GAUGES_FILE,
                 config=cfg,
                 progress=progress,
             )
@@ -108,6 +109,8 @@ def mapped_defects(
             "observations": MetadataValue.json(s["observations"]),
             "crack_length_m_total": s["crack_length_m_total"],
             "seconds_per_image": s["seconds_per_image_mean"],
+            "width_method": s["width_method"],
+            "width_calibration": MetadataValue.json(_calibration_md(s["width_calibration"])),
             "epsg": s["epsg"] or 0,
             "config": f"{config.preset} ({s['config_hash'][:8]})",
             "table": MetadataValue.path(str(folder / "defects3d.parquet")),
@@ -118,4 +121,11 @@ def mapped_defects(
             ),
         },
         check_results=[check],
+    )
+
+
+def _calibration_md(cal: dict) -> dict:
+    """The site-reading calibration without the per-reading rows (they are in mapping.json)."""
+    return {k: v for k, v in cal.items() if k not in ("rows", "readings")} | (
+        {"readings": cal["readings"]} if isinstance(cal.get("readings"), int) else {}
     )

@@ -1,0 +1,275 @@
+"""Crack-width readings taken on site, and the calibration of photometric widths to them.
+
+A photo shows a crack wider than its opening: the walls are in shadow and the edges are
+moist, dirty or micro-spalled, and that margin darkens the photo as much as the opening
+itself. How much it adds depends on the concrete, the weather and the light, so it is
+measured, not assumed: the inspector reads a few cracks with a comparator card (or a
+crack microscope) and marks on a photo where each reading was taken.
+
+``crack_gauges.csv`` in the upload, one row per reading::
+
+    image,x_px,y_px,width_mm
+    DJI_0031.JPG,2210.5,1403.0,0.25
+    DJI_0044.JPG,1875.0,912.5,0.60
+
+- ``image``: the photo's file name as in the upload; ``x_px``/``y_px``: where on the crack
+  the reading was taken, in that photo's full-resolution pixels (COLMAP's convention, as
+  in ``gcps.csv``: the top-left pixel's centre is ``(0.5, 0.5)``);
+- ``width_mm``: the crack's widest opening read on site, millimetres.
+
+A reading is the crack's widest opening, as read for its condition state. The mapping
+stage finds the crack each mark is on (:func:`widths_at_marks`), takes its photometric
+maximum width (``max_width_quantile`` of the running median along the crack, from its
+finest photos) and fits what the photos read beyond the opening: a margin in millimetres
+on the surface (the same at any distance), or a share of the pixel (blur, texture and the
+maximum of a noisy profile add to a reading in pixels), or, with eight readings or more
+on cracks photographed at GSDs 1.5x apart, both; the one that fits the readings best
+(:func:`fit_width_calibration`). Fewer than ``MIN_READINGS``
+readings on mapped cracks are refused. Every reading, the width and GSD the photos gave
+and the residual are
+written to ``mapping.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "GAUGES_FILE",
+    "GAUGE_COLUMNS",
+    "MIN_READINGS",
+    "GaugeError",
+    "WidthCalibration",
+    "calibrate_defects",
+    "fit_width_calibration",
+    "mask_name",
+    "read_crack_gauges",
+    "width_gsd_mm",
+    "widths_at_marks",
+]
+
+
+GAUGES_FILE = "crack_gauges.csv"
+GAUGE_COLUMNS = ("image", "x_px", "y_px", "width_mm")
+MIN_READINGS = 3
+MIN_READINGS_FOR_SLOPE = 8
+MIN_GSD_SPREAD = 1.5
+# A reading belongs to the crack whose skeleton passes within this many pixels of the
+# mark (a mark is placed by hand on a crack a few pixels wide).
+MAX_MARK_DISTANCE_PX = 6.0
+
+
+class GaugeError(ValueError):
+    """``crack_gauges.csv`` cannot be used; the message says which row and why."""
+
+
+def read_crack_gauges(path: Path) -> pd.DataFrame:
+    """Read and check ``crack_gauges.csv``: columns :data:`GAUGE_COLUMNS`, one row per
+    reading, ``reading`` numbering them from 1 in file order."""
+    path = Path(path)
+    try:
+        df = pd.read_csv(path, dtype={"image": str})
+    except (OSError, ValueError) as exc:
+        raise GaugeError(f"{path}: cannot be read as CSV ({exc})") from exc
+    df.columns = [str(c).strip().lower() for c in df.columns]
+    missing = [c for c in GAUGE_COLUMNS if c not in df.columns]
+    if missing:
+        raise GaugeError(
+            f"{path}: missing column(s) {', '.join(missing)}; expected "
+            f"{','.join(GAUGE_COLUMNS)} (one row per comparator reading)"
+        )
+    if df.empty:
+        raise GaugeError(f"{path} has no readings; remove the file or add readings")
+    out = df[list(GAUGE_COLUMNS)].copy()
+    out["image"] = out["image"].fillna("").astype(str).str.strip()
+    for col in ("x_px", "y_px", "width_mm"):
+        out[col] = pd.to_numeric(out[col], errors="coerce")
+    for i, r in enumerate(out.itertuples(index=False), start=2):  # line 1 is the header
+        if not r.image:
+            raise GaugeError(f"{path} line {i}: no image name")
+        for col in ("x_px", "y_px", "width_mm"):
+            v = getattr(r, col)
+            if not math.isfinite(v):
+                raise GaugeError(f"{path} line {i}: {col} is not a number")
+        if not 0.0 < r.width_mm < 50.0:
+            raise GaugeError(
+                f"{path} line {i}: width_mm {r.width_mm} is not a crack width in millimetres"
+            )
+    out.insert(0, "reading", np.arange(1, len(out) + 1))
+    return out.reset_index(drop=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class WidthCalibration:
+    """``opening = photographed - (offset_mm + per_gsd * gsd_mm)``, fitted to the site
+    readings: a physical margin in millimetres, and a part that grows with the pixel
+    (blur, texture and the maximum of a noisy profile add to the reading in pixels)."""
+
+    offset_mm: float
+    per_gsd: float
+    readings: int
+    used: int
+    residual_median_mm: float
+    residual_max_mm: float
+    model: str
+    rows: tuple[dict[str, Any], ...]
+
+    def excess_mm(self, gsd_mm: float) -> float:
+        """What the photos read beyond the opening at this GSD (mm)."""
+        return self.offset_mm + self.per_gsd * (gsd_mm if math.isfinite(gsd_mm) else 0.0)
+
+    def apply(self, width_mm: float, gsd_mm: float = float("nan")) -> float:
+        """A photometric width (mm) read at ``gsd_mm`` as an opening; never below zero."""
+        if not math.isfinite(width_mm):
+            return width_mm
+        return max(width_mm - self.excess_mm(gsd_mm), 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def fit_width_calibration(
+    gauges: pd.DataFrame, photo_mm: dict[int, tuple[float, float]]
+) -> WidthCalibration:
+    """Fit the calibration to the readings the photos measured (``photo_mm``: reading ->
+    (photometric maximum width mm, GSD mm of the photos it came from)).
+
+    The excess (photographed - read) is modelled as a margin in mm (their median), as a
+    share of the pixel (the median of excess / GSD), or, with at least
+    ``MIN_READINGS_FOR_SLOPE`` readings whose GSDs span a factor of ``MIN_GSD_SPREAD``, as
+    both (Theil-Sen, kept only when both parts come out >= 0); the model with the
+    smallest median residual is used.
+
+    Raises
+    ------
+    GaugeError
+        Fewer than :data:`MIN_READINGS` readings lie on a mapped crack.
+    """
+    from scipy.stats import theilslopes
+
+    rows = []
+    diffs, gsds = [], []
+    for r in gauges.itertuples(index=False):
+        got = photo_mm.get(int(r.reading))
+        ok = got is not None and math.isfinite(got[0]) and math.isfinite(got[1])
+        rows.append(
+            {
+                "reading": int(r.reading),
+                "image": r.image,
+                "x_px": float(r.x_px),
+                "y_px": float(r.y_px),
+                "width_mm": float(r.width_mm),
+                "photo_width_mm": round(float(got[0]), 3) if ok else None,
+                "gsd_mm": round(float(got[1]), 3) if ok else None,
+                "status": "used" if ok else "no mapped crack at the mark",
+            }
+        )
+        if ok:
+            diffs.append(float(got[0]) - float(r.width_mm))
+            gsds.append(float(got[1]))
+    if len(diffs) < MIN_READINGS:
+        raise GaugeError(
+            f"{len(diffs)} of {len(gauges)} crack-width readings lie on a mapped crack "
+            f"(their mark's ray within {MAX_MARK_DISTANCE_PX:g} px of a crack mapped in "
+            "any photo; the marked photo must be registered); "
+            f"at least {MIN_READINGS} are needed to calibrate the photometric widths. Check "
+            "the image names and pixel positions in crack_gauges.csv, or map with mask "
+            "widths (preset default)"
+        )
+    d, g = np.asarray(diffs), np.asarray(gsds)
+    # Physically admissible models of the excess, each fitted robustly; the one that
+    # leaves the smallest median residual is kept (the simpler one on a tie).
+    models = [
+        ("offset", float(np.median(d)), 0.0),
+        ("per_gsd x gsd", 0.0, float(np.median(d / g))),
+    ]
+    if len(d) >= MIN_READINGS_FOR_SLOPE and g.max() >= MIN_GSD_SPREAD * g.min():
+        slope, intercept, _, _ = theilslopes(d, g)
+        if slope >= 0.0 and intercept >= 0.0:
+            models.append(("offset + per_gsd x gsd", float(intercept), float(slope)))
+    scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b in models]
+    model, offset, per_gsd = models[int(np.argmin(scores))]
+    res = d - (offset + per_gsd * g)
+    k = 0
+    for row in rows:
+        if row["photo_width_mm"] is not None:
+            row["residual_mm"] = round(float(res[k]), 3)
+            k += 1
+    return WidthCalibration(
+        offset_mm=offset,
+        per_gsd=per_gsd,
+        readings=len(gauges),
+        used=len(d),
+        residual_median_mm=float(np.median(np.abs(res))),
+        residual_max_mm=float(np.abs(res).max()),
+        model=model,
+        rows=tuple(rows),
+    )
+
+
+def mask_name(image: str) -> str:
+    """The defect stage's name of a photo (its path without suffix, ``/`` as ``__``)."""
+    return Path(image).with_suffix("").as_posix().replace("/", "__")
+
+
+def widths_at_marks(
+    gauges: pd.DataFrame, views: dict[str, Any], defects: Sequence[Any]
+) -> dict[int, tuple[float, float]]:
+    """Per reading: the photometric maximum width (mm) of the crack it was taken on, and
+    the GSD (mm) of the photos that measured it.
+
+    The mark's ray from its photo (``views``: name -> ``CameraView``) is followed to the
+    first mapped crack (``defects``: merged, with their observations' lifted samples) it
+    passes within ``MAX_MARK_DISTANCE_PX`` of: the marked photo need not be one that
+    mapped the crack (it may see its surface edge-on).
+    """
+    cracks = [d for d in defects if d.type == "crack" and math.isfinite(d.max_width_mm)]
+    samples = [np.concatenate([o.samples for o in d.observations]) for d in cracks]
+    out: dict[int, tuple[float, float]] = {}
+    for r in gauges.itertuples(index=False):
+        view = views.get(mask_name(str(r.image)))
+        if view is None:
+            continue
+        c = view.centre_local
+        ray = view.rays(np.array([[r.x_px, r.y_px]], float))[0] @ view.rotation
+        ray = ray / np.linalg.norm(ray)
+        best = None  # (depth, max width, gsd)
+        for d, pts in zip(cracks, samples, strict=True):
+            v = pts - c
+            t = v @ ray
+            perp = np.linalg.norm(v - t[:, None] * ray, axis=1)
+            ok = (t > 0) & (perp <= np.maximum(MAX_MARK_DISTANCE_PX * t / view.focal_px, 0.002))
+            if ok.any() and (best is None or t[ok].min() < best[0]):
+                best = (float(t[ok].min()), float(d.max_width_mm), width_gsd_mm(d))
+        if best is not None:
+            out[int(r.reading)] = (best[1], best[2])
+    return out
+
+
+def width_gsd_mm(defect: Any) -> float:
+    """The GSD (mm) of the photos a merged crack's widths come from: its finest view's."""
+    gsd = [o.gsd_mm for o in defect.observations if math.isfinite(o.max_width_mm)]
+    return float(min(gsd)) if gsd else float("nan")
+
+
+def calibrate_defects(defects: Sequence[Any], cal: WidthCalibration) -> list[Any]:
+    """The merged defects with every crack's widths calibrated (at the GSD its widths
+    were read at); other defects unchanged."""
+    out = []
+    for d in defects:
+        if d.type == "crack":
+            g = width_gsd_mm(d)
+            d = dataclasses.replace(
+                d,
+                max_width_mm=cal.apply(d.max_width_mm, g),
+                mean_width_mm=cal.apply(d.mean_width_mm, g),
+            )
+        out.append(d)
+    return out
