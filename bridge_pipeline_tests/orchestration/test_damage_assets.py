@@ -150,6 +150,8 @@ def test_mapped_defects_lands_the_crack_on_its_girder(instance, tmp_path, damage
         "why": "no crack_gauges.csv in the upload",
     }
     assert meta["width_method"].value == "mask"
+    checks = {c.check_name: c for c in result.get_asset_check_evaluations()}
+    assert checks["width_calibration"].passed
 
 
 def test_a_broken_gauge_file_does_not_stop_mask_widths(instance, tmp_path, damage_store):
@@ -209,3 +211,19 @@ def test_damage_cubes_and_exports_from_the_mapped_crack(instance, tmp_path, dama
     assert cube["defect_uid"] in page and "../ifc_export/" in page
     assert (report / "viewer.html").stat().st_size > 10_000
     assert cube["linked_report"] == "inspection_report/index.html"
+
+
+def test_uncalibrated_photometric_widths_warn(instance, tmp_path, damage_store):
+    from bridge_pipeline.orchestration.assets import mapped_defects
+
+    result = _materialize(
+        instance,
+        tmp_path,
+        [mapped_defects],
+        run_config={"ops": {"mapped_defects": {"config": {"preset": "photometric"}}}},
+    )
+    assert result.success
+    checks = {c.check_name: c for c in result.get_asset_check_evaluations()}
+    check = checks["width_calibration"]
+    assert not check.passed
+    assert "crack_gauges.csv" in check.description

@@ -51,7 +51,10 @@ class MappedDefectsConfig(Config):
     code_version=f"1-{MAPPING_PRESETS['default'].hash[:8]}",
     group_name="damage",
     kinds={"numpy", "parquet"},
-    check_specs=[AssetCheckSpec("mapped_share", asset="mapped_defects", blocking=False)],
+    check_specs=[
+        AssetCheckSpec("mapped_share", asset="mapped_defects", blocking=False),
+        AssetCheckSpec("width_calibration", asset="mapped_defects", blocking=False),
+    ],
     description="Defects lifted from each photo onto the surface it sees (z-buffered cloud, "
     "plane under each defect), merged over photos, measured in m / mm / m2, with element.",
 )
@@ -120,7 +123,7 @@ def mapped_defects(
                 else {}
             ),
         },
-        check_results=[check],
+        check_results=[check, _calibration_check(s)],
     )
 
 
@@ -128,4 +131,30 @@ def _calibration_md(cal: dict) -> dict:
     """The site-reading calibration without the per-reading rows (they are in mapping.json)."""
     return {k: v for k, v in cal.items() if k not in ("rows", "readings")} | (
         {"readings": cal["readings"]} if isinstance(cal.get("readings"), int) else {}
+    )
+
+
+def _calibration_check(s: dict) -> AssetCheckResult:
+    """WARN when crack widths are photometric but not calibrated to site readings: on
+    their own they read the crack as photographed, margin included (docs/mapping.md)."""
+    cal = s["width_calibration"]
+    photometric = s["width_method"] == "photometric"
+    ok = not photometric or bool(cal.get("applied"))
+    if cal.get("applied"):
+        text = (
+            f"photometric widths calibrated to {cal['used']} of {cal['readings']} site "
+            f"readings ({cal['model']}; median residual {cal['residual_median_mm']:.2f} mm)"
+        )
+    elif photometric:
+        text = (
+            f"photometric widths are not calibrated ({cal['why']}): they include the "
+            "crack's darkened margin and read too wide; add crack_gauges.csv to the upload"
+        )
+    else:
+        text = f"mask widths (whole pixels); {cal['why']}"
+    return AssetCheckResult(
+        check_name="width_calibration",
+        passed=ok,
+        severity=AssetCheckSeverity.WARN,
+        description=text,
     )
