@@ -108,7 +108,9 @@ class _PhotoContext:
 
 
 def _map_photo(ctx: _PhotoContext, name: str, rows: list[dict]):
-    """One photo's observations: ``(name, observations, counts, seconds, photo_read_s)``."""
+    """One photo's observations: ``(name, observations, counts, seconds, photo_read_s,
+    photo_missing)``; ``photo_missing``: photometric widths wanted the photo and it was
+    not found (its cracks then have mask widths)."""
     t1 = time.perf_counter()
     mask = _read_mask(ctx.defects_dir / "masks" / f"{name}.png")
     gray, read_s = None, 0.0
@@ -120,8 +122,11 @@ def _map_photo(ctx: _PhotoContext, name: str, rows: list[dict]):
         t_io = time.perf_counter()
         gray = _read_photo(ctx.images_dir, name)
         read_s = time.perf_counter() - t_io
+        missing = gray is None
+    else:
+        missing = False
     obs, c = observe_image(ctx.views[name], mask, rows, ctx.cloud, ctx.config, gray=gray)
-    return name, obs, c, time.perf_counter() - t1, read_s
+    return name, obs, c, time.perf_counter() - t1, read_s, missing
 
 
 _WORKER: _PhotoContext | None = None
@@ -139,6 +144,16 @@ def _worker_init(sparse_dir: Path, cloud: Cloud, cfg: MappingConfig, defects_dir
 def _map_photo_in_worker(job: tuple[str, list[dict]]):
     assert _WORKER is not None, "worker not initialised"
     return _map_photo(_WORKER, *job)
+
+
+def _width_method_label(cfg: MappingConfig, images_dir: Path | None, missing: int) -> str:
+    if cfg.width_method == "mask":
+        return "mask"
+    if images_dir is None:
+        return "mask (no photos given)"
+    if missing:
+        return f"photometric ({missing} photos not found: mask widths there)"
+    return "photometric"
 
 
 def _reading_rows(
@@ -397,10 +412,12 @@ def run_mapping(
         )
         results = pool.map(_map_photo_in_worker, jobs, chunksize=2)
     t_first = None
+    photos_missing = 0
     try:
-        for i, (name, obs, c, secs, read_s) in enumerate(results):
+        for i, (name, obs, c, secs, read_s, missing) in enumerate(results):
             if t_first is None:
                 t_first = time.perf_counter()
+            photos_missing += int(missing)
             per_image_s.append(secs)
             io_s += read_s
             observations.extend(obs)
@@ -420,6 +437,12 @@ def run_mapping(
     t_merge = time.perf_counter() - t2
     if gauges is not None:
         photo_mm = widths_at_marks(gauges, views, merged)
+        if calibrating and photos_missing:
+            raise MappingError(
+                f"{photos_missing} photo(s) with cracks were not found in {images_dir}, so "
+                "their widths are mask widths and cannot be calibrated with "
+                f"{GAUGES_FILE}: rerun flight_images, or map with mask widths"
+            )
         if calibrating:
             try:
                 calibration = fit_width_calibration(gauges, photo_mm)
@@ -461,9 +484,7 @@ def run_mapping(
         "workers": n_workers,
         "seconds_photo_read": round(io_s, 3),
         "seconds_merge": round(t_merge, 3),
-        "width_method": cfg.width_method
-        if images_dir is not None or cfg.width_method == "mask"
-        else "mask (no photos given)",
+        "width_method": _width_method_label(cfg, images_dir, photos_missing),
         "width_calibration": gauge_summary,
         "cloud_source": cloud_source,
         "cloud_points": len(cloud.xyz),

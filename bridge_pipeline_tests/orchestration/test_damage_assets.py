@@ -227,3 +227,6 @@ def test_uncalibrated_photometric_widths_warn(instance, tmp_path, damage_store):
     check = checks["width_calibration"]
     assert not check.passed
     assert "crack_gauges.csv" in check.description
+    # this store has no photos: the widths say so
+    meta = result.asset_materializations_for_node("mapped_defects")[0].metadata
+    assert meta["width_method"].value == "photometric (2 photos not found: mask widths there)"

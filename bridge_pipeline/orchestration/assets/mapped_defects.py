@@ -138,7 +138,7 @@ def _calibration_check(s: dict) -> AssetCheckResult:
     """WARN when crack widths are photometric but not calibrated to site readings: on
     their own they read the crack as photographed, margin included (docs/mapping.md)."""
     cal = s["width_calibration"]
-    photometric = s["width_method"] == "photometric"
+    photometric = s["width_method"].startswith("photometric")
     ok = not photometric or bool(cal.get("applied"))
     if cal.get("applied"):
         text = (
