@@ -45,6 +45,7 @@ __all__ = [
     "DEFECT_SCHEMA",
     "DefectRunSummary",
     "draw_overlay",
+    "mask_name",
     "process_images",
     "write_defect_table",
     "write_mask_png",
@@ -161,6 +162,12 @@ def write_defect_table(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path
     with atomic_file(path) as tmp:
         pq.write_table(table, tmp)
     return Path(path)
+
+
+def mask_name(image: str) -> str:
+    """A photo's name for its mask, overlay and table rows: its path in the upload without
+    the suffix, sub-folders joined with ``__`` (``a/DJI_0001.JPG`` -> ``a__DJI_0001``)."""
+    return Path(image).with_suffix("").as_posix().replace("/", "__")
 
 
 def _output_names(paths: Sequence[Path], names: Sequence[str] | None) -> list[str]:

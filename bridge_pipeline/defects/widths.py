@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 __all__ = [
     "DEFAULT_DARK_RATIO",
@@ -117,8 +118,6 @@ def photometric_widths(
     frac = np.clip((b_at - prof) / depth[:, None], -1.0, 1.0) * inside
     w = frac.sum(axis=1) * 0.5
     w[np.abs(b_right - b_left) > flank_tolerance * np.maximum(b, 1e-6)] = np.nan
-    if smooth_px > 0 and np.isnan(w).any():
-        return median_along(w, (ys, xs), smooth_px), ratio
     return smooth_along(w, (ys, xs), smooth_px), ratio
 
 
@@ -126,7 +125,8 @@ def smooth_along(
     values: np.ndarray, skel_yx: tuple[np.ndarray, np.ndarray], half_px: int
 ) -> np.ndarray:
     """Mean of ``values`` over the skeleton pixels within a ``2 * half_px + 1`` square of
-    each skeleton pixel: along a crack, a running mean over about that many pixels."""
+    each skeleton pixel: along a crack, a running mean over about that many pixels. NaN
+    values are left out; NaN where no neighbour has a value."""
     ys, xs = (np.asarray(a) for a in skel_yx)
     w = np.asarray(values, float)
     if half_px <= 0 or len(w) < 2:
@@ -134,12 +134,15 @@ def smooth_along(
     h, wd = int(ys.max()) + half_px + 2, int(xs.max()) + half_px + 2
     acc = np.zeros((h, wd), np.float32)
     cnt = np.zeros((h, wd), np.float32)
-    acc[ys, xs] = w
-    cnt[ys, xs] = 1.0
+    finite = np.isfinite(w)
+    acc[ys[finite], xs[finite]] = w[finite]
+    cnt[ys[finite], xs[finite]] = 1.0
     size = (2 * half_px + 1, 2 * half_px + 1)
     acc = cv2.boxFilter(acc, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
     cnt = cv2.boxFilter(cnt, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    return (acc[ys, xs] / np.maximum(cnt[ys, xs], 1.0)).astype(float)
+    n = cnt[ys, xs]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, acc[ys, xs] / n, np.nan).astype(float)
 
 
 def median_along(
@@ -148,8 +151,6 @@ def median_along(
     """Median of ``values`` over the ``2 * half_px + 1`` skeleton pixels nearest each
     skeleton pixel: along a crack, a running median over about that many pixels. Unlike
     a mean, a junction, a stain or a shadow edge under a few pixels does not move it."""
-    from scipy.spatial import cKDTree
-
     ys, xs = (np.asarray(a) for a in skel_yx)
     w = np.asarray(values, float)
     k = min(2 * half_px + 1, len(w))

@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge_pipeline.defects.stage import mask_name
+
 __all__ = [
     "GAUGES_FILE",
     "GAUGE_COLUMNS",
@@ -49,8 +51,8 @@ __all__ = [
     "WidthCalibration",
     "calibrate_defects",
     "fit_width_calibration",
-    "mask_name",
     "read_crack_gauges",
+    "reading_rows",
     "width_gsd_mm",
     "widths_at_marks",
 ]
@@ -154,25 +156,14 @@ def fit_width_calibration(
     """
     from scipy.stats import theilslopes
 
-    rows = []
+    rows = reading_rows(gauges, photo_mm)
     diffs, gsds = [], []
-    for r in gauges.itertuples(index=False):
-        got = photo_mm.get(int(r.reading))
+    for row in rows:
+        got = photo_mm.get(row["reading"])
         ok = got is not None and math.isfinite(got[0]) and math.isfinite(got[1])
-        rows.append(
-            {
-                "reading": int(r.reading),
-                "image": r.image,
-                "x_px": float(r.x_px),
-                "y_px": float(r.y_px),
-                "width_mm": float(r.width_mm),
-                "photo_width_mm": round(float(got[0]), 3) if ok else None,
-                "gsd_mm": round(float(got[1]), 3) if ok else None,
-                "status": "used" if ok else "no mapped crack at the mark",
-            }
-        )
+        row["status"] = "used" if ok else "no mapped crack at the mark"
         if ok:
-            diffs.append(float(got[0]) - float(r.width_mm))
+            diffs.append(float(got[0]) - row["width_mm"])
             gsds.append(float(got[1]))
     if len(diffs) < MIN_READINGS:
         raise GaugeError(
@@ -197,11 +188,10 @@ def fit_width_calibration(
     scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b in models]
     model, offset, per_gsd = models[int(np.argmin(scores))]
     res = d - (offset + per_gsd * g)
-    k = 0
+    used = iter(res)
     for row in rows:
-        if row["photo_width_mm"] is not None:
-            row["residual_mm"] = round(float(res[k]), 3)
-            k += 1
+        if row["status"] == "used":
+            row["residual_mm"] = round(float(next(used)), 3)
     return WidthCalibration(
         offset_mm=offset,
         per_gsd=per_gsd,
@@ -214,9 +204,27 @@ def fit_width_calibration(
     )
 
 
-def mask_name(image: str) -> str:
-    """The defect stage's name of a photo (its path without suffix, ``/`` as ``__``)."""
-    return Path(image).with_suffix("").as_posix().replace("/", "__")
+def reading_rows(
+    gauges: pd.DataFrame, photo_mm: dict[int, tuple[float, float]]
+) -> list[dict[str, Any]]:
+    """One record per reading: where it was marked, what was read, and the width and GSD
+    the photos gave for its crack (None where the mark found no mapped crack)."""
+    rows = []
+    for r in gauges.itertuples(index=False):
+        got = photo_mm.get(int(r.reading))
+        ok = got is not None and math.isfinite(got[0]) and math.isfinite(got[1])
+        rows.append(
+            {
+                "reading": int(r.reading),
+                "image": r.image,
+                "x_px": float(r.x_px),
+                "y_px": float(r.y_px),
+                "width_mm": float(r.width_mm),
+                "photo_width_mm": round(float(got[0]), 3) if ok else None,
+                "gsd_mm": round(float(got[1]), 3) if ok else None,
+            }
+        )
+    return rows
 
 
 def widths_at_marks(

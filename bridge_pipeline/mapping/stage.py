@@ -35,6 +35,7 @@ from bridge_pipeline.mapping.gauges import (
     calibrate_defects,
     fit_width_calibration,
     read_crack_gauges,
+    reading_rows,
     widths_at_marks,
 )
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
@@ -154,24 +155,6 @@ def _width_method_label(cfg: MappingConfig, images_dir: Path | None, missing: in
     if missing:
         return f"photometric ({missing} photos not found: mask widths there)"
     return "photometric"
-
-
-def _reading_rows(
-    gauges: pd.DataFrame, photo_mm: dict[int, tuple[float, float]]
-) -> list[dict[str, Any]]:
-    rows = []
-    for r in gauges.itertuples(index=False):
-        got = photo_mm.get(int(r.reading))
-        rows.append(
-            {
-                "reading": int(r.reading),
-                "image": r.image,
-                "width_mm": float(r.width_mm),
-                "photo_width_mm": None if got is None else round(float(got[0]), 3),
-                "gsd_mm": None if got is None else round(float(got[1]), 3),
-            }
-        )
-    return rows
 
 
 def _element_rows(elements: pd.DataFrame | None) -> dict[int, dict[str, Any]]:
@@ -337,8 +320,9 @@ def run_mapping(
     gauges_csv : Path, optional
         The upload's ``crack_gauges.csv`` (site readings of crack widths,
         :mod:`bridge_pipeline.mapping.gauges`). With photometric widths they calibrate
-        every crack's widths (one offset, mm); with mask widths they are compared only.
-        ``mapping.json`` has each reading and the width the photos gave there.
+        every crack's widths (:func:`~bridge_pipeline.mapping.gauges.fit_width_calibration`);
+        with mask widths they are compared only. ``mapping.json`` has each reading and the
+        width and GSD the photos gave for its crack.
     workers : int, optional
         Processes mapping photos in parallel (default: the cores, at most 4; 1 maps in this
         process). Each worker loads the model and receives the cloud once.
@@ -454,7 +438,7 @@ def run_mapping(
             gauge_summary = {
                 "applied": False,
                 "why": "mask widths are not calibrated (use the photometric preset)",
-                "readings": _reading_rows(gauges, photo_mm),
+                "readings": reading_rows(gauges, photo_mm),
             }
     elif gauge_problem:
         gauge_summary = {"applied": False, "why": f"{GAUGES_FILE} not read: {gauge_problem}"}

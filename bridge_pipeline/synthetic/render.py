@@ -779,6 +779,19 @@ def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
+def _resample(p: np.ndarray, step_px: float, *values: np.ndarray) -> tuple[np.ndarray, ...]:
+    """A polyline resampled at most ``step_px`` apart (its vertices kept), and per-vertex
+    ``values`` interpolated linearly at the new points."""
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    n = np.maximum(1, np.ceil(seg / step_px)).astype(np.int64)
+    idx = np.repeat(np.arange(len(seg)), n)
+    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    out = [np.concatenate([p[idx] + (p[idx + 1] - p[idx]) * frac[:, None], p[-1:]])]
+    for v in values:
+        out.append(np.concatenate([v[idx] + (v[idx + 1] - v[idx]) * frac, v[-1:]]))
+    return tuple(out)
+
+
 # Crack pixels are shaded by the share of their area the crack covers, from a 4 x 4 grid
 # of samples each, against centre lines resampled every 0.1 px.
 _COVER_SAMPLES = 4
@@ -803,17 +816,9 @@ def _cover_crack(
     meet.
     """
     H, W = layer_d.shape
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    n = np.maximum(1, np.ceil(seg / _COVER_STEP_PX)).astype(np.int64)
-    idx = np.repeat(np.arange(len(seg)), n)
-    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    line = np.concatenate([p[idx] + (p[idx + 1] - p[idx]) * frac[:, None], p[-1:]])
-    core = np.concatenate([w_px[idx] + (w_px[idx + 1] - w_px[idx]) * frac, w_px[-1:]]) / 2
-    outer = (
-        core
-        + np.concatenate([halo_px[idx] + (halo_px[idx + 1] - halo_px[idx]) * frac, halo_px[-1:]])
-        / 2
-    )
+    line, w_line, halo_line = _resample(p, _COVER_STEP_PX, w_px, halo_px)
+    core = w_line / 2
+    outer = core + halo_line / 2
     reach = int(np.ceil(outer.max())) + 1
     # candidate pixels: every pixel within reach of a resampled point
     step = max(1, int(0.5 / _COVER_STEP_PX))
@@ -893,14 +898,7 @@ def _draw_cracks(ctx, R, t, surf2d, present, mask2d, defect_px) -> np.ndarray | 
                 drawn = True
                 # mask: supercover of the centreline (a crack below a pixel still marks the
                 # pixels it crosses); the rest of the mask and the darkness by coverage below
-                seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-                nsub = np.maximum(1, np.ceil(seg / 0.25)).astype(np.int64)
-                idx = np.repeat(np.arange(len(seg)), nsub)
-                frac = (
-                    np.arange(nsub.sum()) - np.repeat(np.cumsum(nsub) - nsub, nsub)
-                ) / np.repeat(nsub, nsub)
-                pts = p[idx] + (p[idx + 1] - p[idx]) * frac[:, None]
-                pts = np.concatenate([pts, p[-1:]])
+                (pts,) = _resample(p, 0.25)
                 cols = np.floor(pts[:, 0]).astype(np.int64)
                 rows = np.floor(pts[:, 1]).astype(np.int64)
                 inb = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)

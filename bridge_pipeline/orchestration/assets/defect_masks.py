@@ -6,14 +6,12 @@ the shipped model's bytes), so a retrained model or changed defaults mark this s
 what follows stale, nothing upstream.
 """
 
-from pathlib import Path
-
 import pandas as pd
 from dagster import AssetExecutionContext, Config, MaterializeResult, MetadataValue, asset
 from pydantic import Field
 
 from bridge_pipeline.defects.config import DETECTORS, DetectorConfig, preset
-from bridge_pipeline.defects.stage import process_images
+from bridge_pipeline.defects.stage import mask_name, process_images
 from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.k8s import stage_op_tags
@@ -39,7 +37,7 @@ class DefectMasksConfig(Config):
 
 def output_names(files: list[str]) -> list[str]:
     """Unique mask names from catalogue paths (sub-folders joined with ``__``)."""
-    return [Path(f).with_suffix("").as_posix().replace("/", "__") for f in files]
+    return [mask_name(f) for f in files]
 
 
 @asset(

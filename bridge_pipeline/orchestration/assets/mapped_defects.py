@@ -128,10 +128,8 @@ def mapped_defects(
 
 
 def _calibration_md(cal: dict) -> dict:
-    """The site-reading calibration without the per-reading rows (they are in mapping.json)."""
-    return {k: v for k, v in cal.items() if k not in ("rows", "readings")} | (
-        {"readings": cal["readings"]} if isinstance(cal.get("readings"), int) else {}
-    )
+    """The site-reading calibration without the per-reading lists (in mapping.json)."""
+    return {k: v for k, v in cal.items() if not isinstance(v, list | tuple)}
 
 
 def _calibration_check(s: dict) -> AssetCheckResult:
