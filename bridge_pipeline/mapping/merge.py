@@ -134,6 +134,46 @@ def _finest(views: Sequence[Observation]) -> list[Observation]:
     return [o for o in measured if o.gsd_mm <= WIDTH_GSD_RATIO * best]
 
 
+# A photo shows the whole crack when its centre line comes within reach of all of the
+# union of the views but a tenth of it (or one cell, on a short crack).
+COMPLETE_SHARE = 0.9
+
+
+def _crack_length(
+    obs: Sequence[Observation], union: float, centre: np.ndarray, reach_m: float
+) -> float:
+    """A crack's length over its views.
+
+    A photo that shows the whole crack measures it best (its pieces summed): the length is
+    the median over those photos. A photo shows the whole crack when it is not cut by the
+    frame and its lifted centre line comes near every part of the union of the views
+    (``centre``, cell means); a photo in which part of the crack is hidden (behind a
+    girder, a pipe, in shadow) measures a part only and is left out. When no photo shows
+    it all (a crack longer than the photos, or partly hidden in each), the length is that
+    of the union.
+    """
+    per_image: dict[str, list[Observation]] = {}
+    cut = {o.image for o in obs if o.truncated}
+    for o in obs:
+        if o.image not in cut:
+            per_image.setdefault(o.image, []).append(o)
+    whole = []
+    if len(centre) and math.isfinite(union):
+        allowed = max(1.0 - COMPLETE_SHARE, 1.0 / len(centre))
+        for views in per_image.values():
+            pts = np.concatenate([o.samples for o in views], axis=0)
+            if not len(pts):
+                continue
+            d, _ = cKDTree(pts).query(centre, k=1, distance_upper_bound=reach_m)
+            if float(np.mean(~np.isfinite(d))) <= allowed:
+                whole.append(sum(o.length_m for o in views))
+    if whole:
+        return float(np.median(whole))
+    if math.isfinite(union):
+        return float(union)
+    return max(o.length_m for o in obs)
+
+
 def merge_observations(
     observations: Sequence[Observation], config: MappingConfig | None = None
 ) -> list[MappedDefect]:
@@ -160,25 +200,9 @@ def merge_observations(
         u, v, normal = _plane_basis(samples, normal)
         if kind == "crack":
             gsd_m = min(o.gsd_mm for o in obs) / 1000.0
-            union, skel_pts = crack_on_plane(
-                samples, u, v, cell_m=max(cfg.merge_cell_mm / 1000.0, 4.0 * gsd_m)
-            )
-            # A photo that shows the whole crack measures it best (its pieces summed); when
-            # the union of the views is clearly longer, no single photo showed all of it
-            # (a crack longer than the photos, or partly hidden in each).
-            per_image: dict[str, float] = {}
-            cut = {o.image for o in obs if o.truncated}
-            for o in obs:
-                if o.image not in cut:
-                    per_image[o.image] = per_image.get(o.image, 0.0) + o.length_m
-            single = float(np.median(list(per_image.values()))) if per_image else float("nan")
-            best_single = max(per_image.values()) if per_image else 0.0
-            if math.isfinite(union) and (not per_image or union > 1.1 * best_single):
-                length = union
-            elif per_image:
-                length = single
-            else:
-                length = max(o.length_m for o in obs)
+            cell = max(cfg.merge_cell_mm / 1000.0, 4.0 * gsd_m)
+            union, skel_pts = crack_on_plane(samples, u, v, cell_m=cell)
+            length = _crack_length(obs, union, skel_pts, max(cfg.merge_distance_m, cell))
             centroid = skel_pts.mean(axis=0)
             polyline = order_points(skel_pts)
             fine = _finest(full)

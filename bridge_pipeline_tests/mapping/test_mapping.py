@@ -287,3 +287,34 @@ def test_width_options_are_validated():
     with pytest.raises(ValueError, match="width_window_mm"):
         MappingConfig(width_window_mm=0.0)
     assert MappingConfig().hash != MappingConfig(max_width_quantile=1.0).hash
+
+
+def test_photos_that_see_part_of_a_crack_do_not_shorten_it():
+    # Two photos show the whole crack; three see only its left half (a pipe in front of
+    # the rest, say: their masks stop there). The length is the whole photos' reading, not
+    # the median over all five views, which would be a half's.
+    rng = np.random.default_rng(7)
+    xyz, lab = _wall(3.0, (-2, 2), (0, 3), 0.01, 0, rng=rng)
+    cloud = Cloud(xyz, lab)
+    p0, p1 = np.array([-0.3, 3.0, 1.3]), np.array([0.3, 3.0, 1.4])
+    half = 0.5 * (p0 + p1)
+    obs_all = []
+    for name, x, end in (
+        ("whole1", -0.1, p1),
+        ("whole2", 0.1, p1),
+        ("part1", -0.3, half),
+        ("part2", 0.0, half),
+        ("part3", 0.3, half),
+    ):
+        view = _view(name, (x, 1.0, 1.35), (x, 3, 1.35))
+        mask = _crack_mask(view, p0, end, 0.004)
+        obs, _ = observe_image(view, mask, _rows(mask, name), cloud, MappingConfig())
+        assert len(obs) == 1 and not obs[0].truncated
+        obs_all += obs
+    merged = merge_observations(obs_all, MappingConfig())
+    assert len(merged) == 1
+    true_len = float(np.linalg.norm(p1 - p0))
+    assert abs(merged[0].length_m - true_len) / true_len < 0.03, merged[0].length_m
+    # With the partial views only, no photo shows it all: the union (half the crack).
+    only = merge_observations(obs_all[2:], MappingConfig())
+    assert abs(only[0].length_m - 0.5 * true_len) / (0.5 * true_len) < 0.05
