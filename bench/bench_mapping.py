@@ -52,6 +52,7 @@ Figures, over the truth defects seen in at least one photo (>= 20 mask px):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -515,11 +516,21 @@ def main(argv=None) -> int:
         help="only time the stage (truth masks) with 1 and 2 worker processes",
     )  # fmt: skip
     ap.add_argument("--gauge-seed", type=int, default=1, help="which cracks are read on site")
+    ap.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE",
+        help="override a MappingConfig field of every row (JSON value), repeatable",
+    )  # fmt: skip
     args = ap.parse_args(argv)
 
     from bridge_pipeline.mapping import MappingConfig, run_mapping
     from bridge_pipeline.synthetic import generate, sample_config
 
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key not in {f.name for f in dataclasses.fields(MappingConfig)}:
+            ap.error(f"--set {item}: MappingConfig has no field {key!r}")
+        overrides[key] = json.loads(value)
     work = args.work
     t0 = time.perf_counter()
     cfg = sample_config(bridge_id="MAP-BENCH", seed=args.seed, n_images=args.images,
@@ -567,7 +578,9 @@ def main(argv=None) -> int:
 
                     shutil.rmtree(out)
                 cfg = MappingConfig(
-                    method=method, width_method="photometric" if widths == "gauged" else widths
+                    method=method,
+                    width_method="photometric" if widths == "gauged" else widths,
+                    **overrides,
                 )
                 gcsv = gauges_csv if widths == "gauged" else None
                 res = run_mapping(sparse, st / "no_cloud", ddir, out, elements_dir=cloud,

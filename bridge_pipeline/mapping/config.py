@@ -71,6 +71,13 @@ class MappingConfig(HashedConfig):
     dark_ratio : float
         Inside-to-beside brightness of an open crack, for photometric widths of cracks
         too thin to show their inside (:mod:`bridge_pipeline.defects.widths`).
+    photometric_margin_px : float
+        Photometric widths sum the darkening out to this many pixels past the edge of the
+        crack's mask on each side. Each pixel more adds its texture and sensor noise, and
+        the darkening of whatever lies beside the crack, to the width; a blur wider than
+        the margin puts part of the crack's darkening outside it (with 1 px, a 1 px crack
+        with a 2 px mask reads 3 % thin under a 0.8 px blur, 15 % under 1.2 px), which
+        site readings calibrate away.
     width_window_mm : float
         Crack widths are taken as the running median along the crack over this length on
         the surface (at least 5 pixels) before the maximum is taken, about the span a
@@ -98,6 +105,7 @@ class MappingConfig(HashedConfig):
     merge_cell_mm: float = 20.0
     width_method: Literal["mask", "photometric"] = "mask"
     dark_ratio: float = 0.2
+    photometric_margin_px: float = 1.0
     width_window_mm: float = 10.0
     max_width_quantile: float = 0.95
     border_px: int = 3
@@ -118,6 +126,7 @@ class MappingConfig(HashedConfig):
             "merge_distance_m",
             "merge_cell_mm",
             "width_window_mm",
+            "photometric_margin_px",
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -203,6 +203,7 @@ def _measure(
                 n_img,
                 2.0 * dist[sy, sx],
                 dark_ratio=config.dark_ratio,
+                margin_px=config.photometric_margin_px,
                 smooth_px=0,
             )
         scale = across_scale(uv, n_img)

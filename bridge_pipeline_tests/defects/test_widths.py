@@ -130,3 +130,20 @@ def test_a_crack_along_a_shadow_edge_gives_no_width():
         linear_gray(img.astype(np.uint8)), (ys, xs), across, np.full(len(xs), 1.0)
     )
     assert np.isnan(w).all()
+
+
+def test_a_narrow_margin_leaves_a_dark_line_beside_the_crack_out():
+    # A form-tie line or a second crack 3 px from the crack: a window 2 px past the
+    # 2 px mask takes part of its darkening into the width, 1 px past it does not.
+    img = _crack_image(0.6, blur=0.5).astype(np.float32)
+    beside = _crack_image(1.0, blur=0.5).astype(np.float32)
+    img = np.minimum(img, np.roll(beside, 3, axis=0)).astype(np.uint8)
+    xs = np.arange(12, 52)
+    ys = np.full(len(xs), 32)
+    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    mask_w = np.full(len(xs), 2.0)
+    lin = linear_gray(img)
+    wide = np.median(photometric_widths(lin, (ys, xs), across, mask_w, margin_px=2.0)[0])
+    narrow = np.median(photometric_widths(lin, (ys, xs), across, mask_w, margin_px=1.0)[0])
+    assert wide > 0.6 + 0.3, wide
+    assert abs(narrow - 0.6) < 0.15, narrow

@@ -286,6 +286,8 @@ def test_width_options_are_validated():
         MappingConfig(max_width_quantile=0.2)
     with pytest.raises(ValueError, match="width_window_mm"):
         MappingConfig(width_window_mm=0.0)
+    with pytest.raises(ValueError, match="photometric_margin_px"):
+        MappingConfig(photometric_margin_px=0.0)
     assert MappingConfig().hash != MappingConfig(max_width_quantile=1.0).hash
 
 
