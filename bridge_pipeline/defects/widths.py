@@ -107,7 +107,14 @@ def photometric_widths(
     b = 0.5 * (b_left + b_right)
     slope = (b_right - b_left) / (reach + half)  # flank centres at +-(reach + half) / 2
     b_at = b[:, None] + slope[:, None] * s[None, :]
-    resolved = np.asarray(mask_width_px) >= resolved_px
+    # A crack shows its inside where it is wider than the blur: its mask (which may be a
+    # pixel or two wider than the crack) and its width read with the given ratio are
+    # both at least ``resolved_px``. A crack that is not, blurred, never reaches the
+    # darkness of its inside, and its minimum would read as a paler inside (and every
+    # width of the crack too wide).
+    frac0 = np.clip((b_at - prof) / np.maximum(b * (1.0 - dark_ratio), 1e-6)[:, None], -1, 1)
+    w0 = (frac0 * inside).sum(axis=1) * 0.5
+    resolved = (np.asarray(mask_width_px) >= resolved_px) & (w0 >= resolved_px)
     ratio = dark_ratio
     if resolved.sum() >= 5:
         centre = np.abs(s) <= 0.5

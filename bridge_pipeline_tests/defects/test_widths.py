@@ -53,6 +53,18 @@ def test_resolved_crack_gives_its_own_dark_ratio():
     assert abs(np.median(w) - 6.0) < 0.4
 
 
+def test_a_mask_wider_than_a_blurred_crack_does_not_pale_its_inside():
+    # A 2.5 px crack under a 0.8 px blur never gets as dark as its inside; with a 4 px mask
+    # its minimum was taken for the inside's darkness and it read 3.1 px.
+    img = _crack_image(2.5, blur=0.8)
+    xs = np.arange(12, 52)
+    ys = np.full(len(xs), 32)
+    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    w, ratio = photometric_widths(linear_gray(img), (ys, xs), across, np.full(len(xs), 4.0))
+    assert ratio == 0.2
+    assert abs(np.median(w) - 2.5) < 0.12 + 0.05 * 2.5, np.median(w)
+
+
 def test_oblique_crack_with_its_across_direction():
     img = _crack_image(0.8, angle_deg=30.0)
     t = np.arange(-18, 18)
