@@ -30,13 +30,18 @@ def _crack_image(width_px: float, *, blur: float = 0.0, dark: float = 0.2, angle
     return np.clip(255 * lin ** (1 / 2.2) + 0.5, 0, 255).astype(np.uint8)
 
 
+def _along_the_middle():
+    """Skeleton pixels of the horizontal crack of :func:`_crack_image` and the direction
+    across it."""
+    xs = np.arange(12, 52)
+    return (np.full(len(xs), 32), xs), np.tile([[0.0, 1.0]], (len(xs), 1))
+
+
 @pytest.mark.parametrize("width", [0.3, 0.6, 1.0, 2.5])
 @pytest.mark.parametrize("blur", [0.0, 0.8])
 def test_width_below_a_pixel_is_read_from_the_darkening(width, blur):
     img = _crack_image(width, blur=blur)
-    xs = np.arange(12, 52)
-    ys = np.full(len(xs), 32)
-    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    (ys, xs), across = _along_the_middle()
     mask_w = np.full(len(xs), max(1.0, np.ceil(width)))
     w, ratio = photometric_widths(linear_gray(img), (ys, xs), across, mask_w, dark_ratio=0.2)
     assert ratio == 0.2  # nothing resolved: the given ratio is used
@@ -45,9 +50,7 @@ def test_width_below_a_pixel_is_read_from_the_darkening(width, blur):
 
 def test_resolved_crack_gives_its_own_dark_ratio():
     img = _crack_image(6.0, dark=0.3)
-    xs = np.arange(12, 52)
-    ys = np.full(len(xs), 32)
-    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    (ys, xs), across = _along_the_middle()
     w, ratio = photometric_widths(linear_gray(img), (ys, xs), across, np.full(len(xs), 6.0))
     assert abs(ratio - 0.3) < 0.05
     assert abs(np.median(w) - 6.0) < 0.4
@@ -57,9 +60,7 @@ def test_a_mask_wider_than_a_blurred_crack_does_not_pale_its_inside():
     # A 2.5 px crack under a 0.8 px blur never gets as dark as its inside; with a 4 px mask
     # its minimum was taken for the inside's darkness and it read 3.1 px.
     img = _crack_image(2.5, blur=0.8)
-    xs = np.arange(12, 52)
-    ys = np.full(len(xs), 32)
-    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    (ys, xs), across = _along_the_middle()
     w, ratio = photometric_widths(linear_gray(img), (ys, xs), across, np.full(len(xs), 4.0))
     assert ratio == 0.2
     assert abs(np.median(w) - 2.5) < 0.12 + 0.05 * 2.5, np.median(w)
@@ -135,9 +136,7 @@ def test_running_median_ignores_a_short_spike():
 def test_a_crack_along_a_shadow_edge_gives_no_width():
     img = _crack_image(0.6).astype(np.float32)
     img[:31, :] *= 0.6  # one side of the crack in shadow
-    xs = np.arange(12, 52)
-    ys = np.full(len(xs), 32)
-    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    (ys, xs), across = _along_the_middle()
     w, _ = photometric_widths(
         linear_gray(img.astype(np.uint8)), (ys, xs), across, np.full(len(xs), 1.0)
     )
@@ -150,9 +149,7 @@ def test_a_narrow_margin_leaves_a_dark_line_beside_the_crack_out():
     img = _crack_image(0.6, blur=0.5).astype(np.float32)
     beside = _crack_image(1.0, blur=0.5).astype(np.float32)
     img = np.minimum(img, np.roll(beside, 3, axis=0)).astype(np.uint8)
-    xs = np.arange(12, 52)
-    ys = np.full(len(xs), 32)
-    across = np.tile([[0.0, 1.0]], (len(xs), 1))
+    (ys, xs), across = _along_the_middle()
     mask_w = np.full(len(xs), 2.0)
     lin = linear_gray(img)
     wide = np.median(photometric_widths(lin, (ys, xs), across, mask_w, margin_px=2.0)[0])
