@@ -127,6 +127,7 @@ _DEFECTS3D_OPTIONAL = (
     "northing_m",
     "height_m",
     "epsg",
+    "length_views",
     "best_image_defect_id",
     "gsd_mm",
     "score",

@@ -45,6 +45,8 @@ class MappedDefect:
     polyline: np.ndarray
     box_centre: np.ndarray
     observations: list[Observation]
+    # cracks: the photos whose median is the length (0: the union of the views)
+    length_views: int = 0
 
     @property
     def best(self) -> Observation:
@@ -141,7 +143,7 @@ COMPLETE_SHARE = 0.9
 
 def _crack_length(
     obs: Sequence[Observation], union: float, centre: np.ndarray, reach_m: float
-) -> float:
+) -> tuple[float, int]:
     """A crack's length over its views.
 
     A photo that shows the whole crack measures it best (its pieces summed): the length is
@@ -150,7 +152,7 @@ def _crack_length(
     (``centre``, cell means); a photo in which part of the crack is hidden (behind a
     girder, a pipe, in shadow) measures a part only and is left out. When no photo shows
     it all (a crack longer than the photos, or partly hidden in each), the length is that
-    of the union.
+    of the union. Returns the length and how many photos showed the crack whole.
     """
     per_image: dict[str, list[Observation]] = {}
     cut = {o.image for o in obs if o.truncated}
@@ -168,10 +170,10 @@ def _crack_length(
             if float(np.mean(~np.isfinite(d))) <= allowed:
                 whole.append(sum(o.length_m for o in views))
     if whole:
-        return float(np.median(whole))
+        return float(np.median(whole)), len(whole)
     if math.isfinite(union):
-        return float(union)
-    return max(o.length_m for o in obs)
+        return float(union), 0
+    return max(o.length_m for o in obs), 0
 
 
 def merge_observations(
@@ -202,7 +204,9 @@ def merge_observations(
             gsd_m = min(o.gsd_mm for o in obs) / 1000.0
             cell = max(cfg.merge_cell_mm / 1000.0, 4.0 * gsd_m)
             union, skel_pts = crack_on_plane(samples, u, v, cell_m=cell)
-            length = _crack_length(obs, union, skel_pts, max(cfg.merge_distance_m, cell))
+            length, whole_views = _crack_length(
+                obs, union, skel_pts, max(cfg.merge_distance_m, cell)
+            )
             centroid = skel_pts.mean(axis=0)
             polyline = order_points(skel_pts)
             fine = _finest(full)
@@ -211,6 +215,7 @@ def merge_observations(
             area = length * mean_w / 1000.0 if math.isfinite(mean_w) else float("nan")
             extent_pts = skel_pts
         else:
+            whole_views = 0
             centroid = np.median(np.array([o.centroid for o in full]), axis=0)
             best = min(full, key=lambda o: o.gsd_mm)
             polyline = best.outline if len(best.outline) else best.samples
@@ -243,6 +248,7 @@ def merge_observations(
                 polyline=np.asarray(polyline, float),
                 box_centre=np.asarray(centre, float),
                 observations=obs,
+                length_views=whole_views if kind == "crack" else 0,
             )
         )
     out.sort(key=lambda d: (d.element_index, tuple(np.round(d.centroid, 3))))

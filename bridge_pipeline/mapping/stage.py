@@ -209,6 +209,7 @@ def defects3d_table(
                 "area_m2": d.area_m2,
                 "polyline_local_m": np.round(d.polyline, 5).tolist(),
                 "n_views": len(d.observations),
+                "length_views": d.length_views,
                 "images": sorted({o.image for o in d.observations}),
                 "best_image": best.image,
                 "best_image_defect_id": best.defect_id,
@@ -218,7 +219,7 @@ def defects3d_table(
         )
     df = pd.DataFrame(rows, columns=list(DEFECTS3D_COLUMNS))
     df["aashto_element"] = df["aashto_element"].astype("Int64")
-    for c in ("n_views", "best_image_defect_id", "epsg"):
+    for c in ("n_views", "length_views", "best_image_defect_id", "epsg"):
         df[c] = df[c].astype("int64")
     floats = [
         c

@@ -317,6 +317,8 @@ def test_photos_that_see_part_of_a_crack_do_not_shorten_it():
     assert len(merged) == 1
     true_len = float(np.linalg.norm(p1 - p0))
     assert abs(merged[0].length_m - true_len) / true_len < 0.03, merged[0].length_m
-    # With the partial views only, no photo shows it all: the union (half the crack).
+    assert merged[0].length_views == 2
+    # With the partial views only, each shows all that any photo shows: half the crack.
     only = merge_observations(obs_all[2:], MappingConfig())
     assert abs(only[0].length_m - 0.5 * true_len) / (0.5 * true_len) < 0.05
+    assert only[0].length_views == 3
