@@ -107,23 +107,26 @@ def photometric_widths(
     b = 0.5 * (b_left + b_right)
     slope = (b_right - b_left) / (reach + half)  # flank centres at +-(reach + half) / 2
     b_at = b[:, None] + slope[:, None] * s[None, :]
+
+    def summed(ratio: float) -> np.ndarray:
+        # Clipped on both sides: clipping texture noise at zero alone would add to every
+        # width.
+        depth = np.maximum(b * (1.0 - ratio), 1e-6)
+        return (np.clip((b_at - prof) / depth[:, None], -1.0, 1.0) * inside).sum(axis=1) * 0.5
+
     # A crack shows its inside where it is wider than the blur: its mask (which may be a
     # pixel or two wider than the crack) and its width read with the given ratio are
     # both at least ``resolved_px``. A crack that is not, blurred, never reaches the
     # darkness of its inside, and its minimum would read as a paler inside (and every
     # width of the crack too wide).
-    frac0 = np.clip((b_at - prof) / np.maximum(b * (1.0 - dark_ratio), 1e-6)[:, None], -1, 1)
-    w0 = (frac0 * inside).sum(axis=1) * 0.5
-    resolved = (np.asarray(mask_width_px) >= resolved_px) & (w0 >= resolved_px)
     ratio = dark_ratio
+    w = summed(ratio)
+    resolved = (np.asarray(mask_width_px) >= resolved_px) & (w >= resolved_px)
     if resolved.sum() >= 5:
         centre = np.abs(s) <= 0.5
         r = np.min(prof[resolved][:, centre], axis=1) / np.maximum(b[resolved], 1e-6)
         ratio = float(np.clip(np.median(r), 0.0, 0.8))
-    depth = np.maximum(b * (1.0 - ratio), 1e-6)
-    # Clipped on both sides: clipping texture noise at zero alone would add to every width.
-    frac = np.clip((b_at - prof) / depth[:, None], -1.0, 1.0) * inside
-    w = frac.sum(axis=1) * 0.5
+        w = summed(ratio)
     w[np.abs(b_right - b_left) > flank_tolerance * np.maximum(b, 1e-6)] = np.nan
     return smooth_along(w, (ys, xs), smooth_px), ratio
 

@@ -159,10 +159,10 @@ def fit_width_calibration(
     rows = reading_rows(gauges, photo_mm)
     diffs, gsds = [], []
     for row in rows:
-        got = photo_mm.get(row["reading"])
-        ok = got is not None and math.isfinite(got[0]) and math.isfinite(got[1])
+        ok = row["photo_width_mm"] is not None
         row["status"] = "used" if ok else "no mapped crack at the mark"
         if ok:
+            got = photo_mm[row["reading"]]
             diffs.append(float(got[0]) - row["width_mm"])
             gsds.append(float(got[1]))
     if len(diffs) < MIN_READINGS:

@@ -248,7 +248,7 @@ def merge_observations(
                 polyline=np.asarray(polyline, float),
                 box_centre=np.asarray(centre, float),
                 observations=obs,
-                length_views=whole_views if kind == "crack" else 0,
+                length_views=whole_views,
             )
         )
     out.sort(key=lambda d: (d.element_index, tuple(np.round(d.centroid, 3))))

@@ -288,6 +288,41 @@ def _preview(cloud: Cloud, defects: list[MappedDefect], path: Path, size: int = 
     write_image_atomic(path, img)
 
 
+def _site_readings(
+    gauges: pd.DataFrame | None,
+    problem: str,
+    views: dict[str, Any],
+    merged: list[MappedDefect],
+    calibrating: bool,
+    photos_missing: int,
+    images_dir: Path | None,
+) -> tuple[list[MappedDefect], dict[str, Any]]:
+    """The merged defects, calibrated to the site readings when ``calibrating``, and the
+    ``width_calibration`` record of ``mapping.json`` (``problem``: why the readings
+    could not be read, when they could not)."""
+    if gauges is None:
+        why = f"{GAUGES_FILE} not read: {problem}" if problem else f"no {GAUGES_FILE} in the upload"
+        return merged, {"applied": False, "why": why}
+    photo_mm = widths_at_marks(gauges, views, merged)
+    if not calibrating:
+        return merged, {
+            "applied": False,
+            "why": "mask widths are not calibrated (use the photometric preset)",
+            "readings": reading_rows(gauges, photo_mm),
+        }
+    if photos_missing:
+        raise MappingError(
+            f"{photos_missing} photo(s) with cracks were not found in {images_dir}, so "
+            "their widths are mask widths and cannot be calibrated with "
+            f"{GAUGES_FILE}: rerun flight_images, or map with mask widths"
+        )
+    try:
+        calibration = fit_width_calibration(gauges, photo_mm)
+    except GaugeError as exc:
+        raise MappingError(str(exc)) from exc
+    return calibrate_defects(merged, calibration), {"applied": True, **calibration.to_dict()}
+
+
 def run_mapping(
     sparse_dir: Path,
     cloud_dir: Path,
@@ -420,31 +455,9 @@ def run_mapping(
     t2 = time.perf_counter()
     merged = merge_observations(observations, cfg)
     t_merge = time.perf_counter() - t2
-    if gauges is not None:
-        photo_mm = widths_at_marks(gauges, views, merged)
-        if calibrating and photos_missing:
-            raise MappingError(
-                f"{photos_missing} photo(s) with cracks were not found in {images_dir}, so "
-                "their widths are mask widths and cannot be calibrated with "
-                f"{GAUGES_FILE}: rerun flight_images, or map with mask widths"
-            )
-        if calibrating:
-            try:
-                calibration = fit_width_calibration(gauges, photo_mm)
-            except GaugeError as exc:
-                raise MappingError(str(exc)) from exc
-            merged = calibrate_defects(merged, calibration)
-            gauge_summary: dict[str, Any] = {"applied": True, **calibration.to_dict()}
-        else:
-            gauge_summary = {
-                "applied": False,
-                "why": "mask widths are not calibrated (use the photometric preset)",
-                "readings": reading_rows(gauges, photo_mm),
-            }
-    elif gauge_problem:
-        gauge_summary = {"applied": False, "why": f"{GAUGES_FILE} not read: {gauge_problem}"}
-    else:
-        gauge_summary = {"applied": False, "why": f"no {GAUGES_FILE} in the upload"}
+    merged, gauge_summary = _site_readings(
+        gauges, gauge_problem, views, merged, calibrating, photos_missing, images_dir
+    )
     df = defects3d_table(merged, elements, model.georeference)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
