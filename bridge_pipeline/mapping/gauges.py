@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.defects.stage import mask_name
+from bridge_pipeline.mapping.merge import crack_area_m2
 
 __all__ = [
     "GAUGES_FILE",
@@ -269,15 +270,17 @@ def width_gsd_mm(defect: Any) -> float:
 
 def calibrate_defects(defects: Sequence[Any], cal: WidthCalibration) -> list[Any]:
     """The merged defects with every crack's widths calibrated (at the GSD its widths
-    were read at); other defects unchanged."""
+    were read at), and its area with them; other defects unchanged."""
     out = []
     for d in defects:
         if d.type == "crack":
             g = width_gsd_mm(d)
+            mean_w = cal.apply(d.mean_width_mm, g)
             d = dataclasses.replace(
                 d,
                 max_width_mm=cal.apply(d.max_width_mm, g),
-                mean_width_mm=cal.apply(d.mean_width_mm, g),
+                mean_width_mm=mean_w,
+                area_m2=crack_area_m2(d.length_m, mean_w),
             )
         out.append(d)
     return out

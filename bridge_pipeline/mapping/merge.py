@@ -176,6 +176,11 @@ def _crack_length(
     return max(o.length_m for o in obs), 0
 
 
+def crack_area_m2(length_m: float, mean_width_mm: float) -> float:
+    """A crack's area on the surface: its length times its mean width."""
+    return length_m * mean_width_mm / 1000.0 if math.isfinite(mean_width_mm) else float("nan")
+
+
 def merge_observations(
     observations: Sequence[Observation], config: MappingConfig | None = None
 ) -> list[MappedDefect]:
@@ -212,7 +217,7 @@ def merge_observations(
             fine = _finest(full)
             max_w = _median([o.max_width_mm for o in fine])
             mean_w = _median([o.mean_width_mm for o in fine])
-            area = length * mean_w / 1000.0 if math.isfinite(mean_w) else float("nan")
+            area = crack_area_m2(length, mean_w)
             extent_pts = skel_pts
         else:
             whole_views = 0

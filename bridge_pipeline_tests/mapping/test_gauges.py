@@ -139,6 +139,8 @@ def test_readings_calibrate_the_other_cracks(tmp_path):
     ).max_width_mm
     assert raw > 1.5 + 1.0  # uncalibrated: the margin is in it
     assert abs(unread.max_width_mm - 1.5) < 0.3, unread.max_width_mm
+    # the area is the length times the calibrated mean width, not the photographed one
+    assert unread.area_m2 == pytest.approx(unread.length_m * unread.mean_width_mm / 1000)
 
 
 def test_too_few_readings_on_cracks_is_refused(tmp_path):
