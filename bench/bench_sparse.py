@@ -354,6 +354,7 @@ def score_synthetic(stage_dir: Path, upload: Path) -> dict:
         "max_centre_error_m": float(np.max(err)),
         "tilt_error_deg": tilt,
         "levelled": bool(lev.get("applied")),
+        "gps_error_model": (model.georeference.gps or {}).get("error_model"),
     }
 
 
@@ -425,7 +426,9 @@ def bench_synthetic(
         catalogue = build_catalogue(upload, names).catalogue
         flight = read_flight_json(upload / "flight.json")
         variants = [("GPS", None)]
-        if n == sizes[0]:  # side by side: the GPS similarity without the gimbal levelling
+        if n == sizes[0]:  # side by side: without the gimbal levelling, and with the GPS
+            # errors taken as independent (weighted least squares)
+            variants.append(("GPS, independent errors", None))
             variants.append(("GPS, not levelled", None))
         if with_gcps and n == sizes[0]:
             gcps = upload.parent / f"gcps-{n}.csv"
@@ -434,7 +437,12 @@ def bench_synthetic(
         for label, gcps_csv in variants:
             print(f"... synthetic {n}: {label}", flush=True)
             try:
-                cfg_row = config.replace(level_with_gimbal=label != "GPS, not levelled")
+                cfg_row = config.replace(
+                    level_with_gimbal=label != "GPS, not levelled",
+                    gps_noise=config.gps_noise.replace(
+                        correlated=label != "GPS, independent errors"
+                    ),
+                )
                 result, out, secs = run_row(
                     upload, names, cfg_row, gps=catalogue, flight=flight, gcps_csv=gcps_csv
                 )

@@ -7,7 +7,13 @@ from typing import Literal
 
 from bridge_pipeline.core.config import HashedConfig
 
-__all__ = ["SPARSE_PRESETS", "CoregisterConfig", "LevellingConfig", "SparseConfig"]
+__all__ = [
+    "SPARSE_PRESETS",
+    "CoregisterConfig",
+    "GpsNoiseConfig",
+    "LevellingConfig",
+    "SparseConfig",
+]
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]
@@ -105,6 +111,44 @@ class CoregisterConfig(HashedConfig):
                 )
         if not 0.0 < self.ratio_test <= 1.0:
             raise ValueError(f"coregistration ratio_test must be in (0, 1], got {self.ratio_test}")
+
+
+@dataclasses.dataclass(frozen=True)
+class GpsNoiseConfig(HashedConfig):
+    """How the GPS fixes of one flight err (:mod:`~bridge_pipeline.reconstruction.gpsnoise`).
+
+    With ``correlated`` (the default) a GPS-only fit is generalised least squares under a
+    random walk over the fixes in capture order plus independent noise, per axis; without
+    it, every fix is independent (weighted least squares). The figures are assumptions
+    about a consumer receiver, not measured on a drone: a few decimetres of noise from
+    fix to fix and a wander of about a decimetre per fix horizontally, twice that
+    vertically. Only their ratio matters to the fit (not their size): see
+    docs/reconstruction.md for how the scale error changes when the flight's GPS errs
+    otherwise. Fits with ground control points are always weighted least squares.
+
+    Attributes
+    ----------
+    correlated : bool
+    drift_h_m, drift_v_m : float
+        Standard deviation of the wander's step from one fix to the next (horizontal per
+        axis, vertical), metres.
+    white_h_m, white_v_m : float
+        Standard deviation of the independent part (horizontal per axis, vertical), metres.
+    """
+
+    correlated: bool = True
+    drift_h_m: float = 0.12
+    drift_v_m: float = 0.25
+    white_h_m: float = 0.3
+    white_v_m: float = 0.6
+
+    def __post_init__(self) -> None:
+        for name in ("white_h_m", "white_v_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"gps_noise {name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("drift_h_m", "drift_v_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"gps_noise {name} must be >= 0, got {getattr(self, name)!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,6 +270,9 @@ class SparseConfig(HashedConfig):
         photos record (DJI XMP), see ``docs/reconstruction.md``, "Levelling".
     levelling : LevellingConfig
         How far the gimbal angles are trusted.
+    gps_noise : GpsNoiseConfig
+        How the GPS fixes err: correlated along the flight (generalised least squares)
+        or independent.
     """
 
     name: str = "default"
@@ -259,12 +306,17 @@ class SparseConfig(HashedConfig):
     coregistration: CoregisterConfig = CoregisterConfig()
     level_with_gimbal: bool = True
     levelling: LevellingConfig = LevellingConfig()
+    gps_noise: GpsNoiseConfig = GpsNoiseConfig()
 
     def __post_init__(self) -> None:
         if isinstance(self.coregistration, dict):  # from JSON / run config
             object.__setattr__(self, "coregistration", CoregisterConfig(**self.coregistration))
         if isinstance(self.levelling, dict):
             object.__setattr__(self, "levelling", LevellingConfig(**self.levelling))
+        if isinstance(self.gps_noise, dict):
+            object.__setattr__(self, "gps_noise", GpsNoiseConfig(**self.gps_noise))
+        if not isinstance(self.gps_noise, GpsNoiseConfig):
+            raise ValueError(f"gps_noise must be a GpsNoiseConfig, got {type(self.gps_noise)}")
         if not isinstance(self.levelling, LevellingConfig):
             raise ValueError(f"levelling must be a LevellingConfig, got {type(self.levelling)}")
         if not isinstance(self.coregistration, CoregisterConfig):

@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 import pycolmap
 
+from bridge_pipeline.reconstruction.config import GpsNoiseConfig
 from bridge_pipeline.reconstruction.crs import ProjectedCRS, lonlat_from_crs
+from bridge_pipeline.reconstruction.gpsnoise import GpsCovariance, robust_gls_similarity
 
 __all__ = [
     "ControlFit",
@@ -34,6 +36,7 @@ __all__ = [
     "Similarity",
     "fit_control",
     "georeference_reconstruction",
+    "gls_refit",
     "principal_spread",
     "residual_stats",
     "weighted_similarity",
@@ -198,6 +201,9 @@ class ControlFit:
         estimated from the residuals and ``spread_m`` (see :func:`_tilt_uncertainty_deg`).
     message : str
         Why the fit failed, or a caution; empty when all is well.
+    gps_covariance : GpsCovariance or None
+        The error model of the GPS fixes (all of them, in this order) when the fit was
+        generalised least squares under it; ``None`` for weighted least squares.
     """
 
     local_from_sfm: Similarity | None
@@ -209,6 +215,12 @@ class ControlFit:
     spread_m: tuple[float, float, float]
     tilt_uncertainty_deg: float = 90.0
     message: str = ""
+    gps_covariance: GpsCovariance | None = None
+
+    @property
+    def gps_error_model(self) -> str:
+        """``"correlated"`` (generalised least squares) or ``"independent"``."""
+        return "independent" if self.gps_covariance is None else "correlated"
 
 
 def principal_spread(xyz: np.ndarray) -> tuple[float, float, float]:
@@ -244,6 +256,28 @@ def _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp):
     return sim
 
 
+def gls_refit(
+    sim: Similarity,
+    cam: np.ndarray,
+    gps: np.ndarray,
+    cov: GpsCovariance,
+    *,
+    yaw_only: bool = False,
+) -> Similarity:
+    """``sim`` refitted by generalised least squares under the fixes' error model ``cov``
+    (:mod:`~bridge_pipeline.reconstruction.gpsnoise`), reweighted like the GPS fit."""
+    fitted, _ = robust_gls_similarity(
+        cam,
+        gps,
+        cov,
+        (sim.scale, sim.rotation, sim.translation),
+        cauchy_weights,
+        iterations=IRLS_ITERATIONS,
+        yaw_only=yaw_only,
+    )
+    return Similarity(*fitted)
+
+
 def fit_control(
     cam_xyz_sfm: np.ndarray,
     gps_xyz_local: np.ndarray,
@@ -255,6 +289,7 @@ def fit_control(
     ransac_max_error_m: float = 10.0,
     initial: Similarity | None = None,
     seed: int = 0,
+    gps_covariance: GpsCovariance | None = None,
 ) -> ControlFit:
     """Estimate ``local_from_sfm`` from GPS camera positions and/or GCPs.
 
@@ -277,6 +312,10 @@ def fit_control(
         computed here with ``pycolmap.estimate_sim3d_robust`` when omitted.
     seed : int
         RANSAC seed.
+    gps_covariance : GpsCovariance, optional
+        The error model of the GPS fixes (in their order). Given, a fit from GPS alone
+        with at least ``_IRLS_MIN_FIXES`` inliers is refined by generalised least squares
+        under it; fits with GCPs stay weighted least squares.
     """
     cam = np.asarray(cam_xyz_sfm, dtype=float).reshape(-1, 3)
     gps = np.asarray(gps_xyz_local, dtype=float).reshape(-1, 3)
@@ -346,6 +385,12 @@ def fit_control(
                 sim = solve(inliers, all_gcp)
         if inliers.sum() >= _IRLS_MIN_FIXES:
             sim = _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp)
+            if gps_covariance is not None and m == 0:
+                sim = gls_refit(sim, cam[inliers], gps[inliers], gps_covariance.subset(inliers))
+            else:
+                gps_covariance = None
+        else:
+            gps_covariance = None
     except ValueError as exc:
         return failed(f"the control points cannot determine a similarity: {exc}")
 
@@ -373,6 +418,7 @@ def fit_control(
         spread_m=spread,
         tilt_uncertainty_deg=_tilt_uncertainty_deg(res, spread),
         message="; ".join(notes),
+        gps_covariance=gps_covariance,
     )
 
 
@@ -507,6 +553,8 @@ def georeference_reconstruction(
     gcp_sigma_m: float = 0.02,
     ransac_max_error_m: float = 10.0,
     seed: int = 0,
+    gps_order: Mapping[str, int] | None = None,
+    gps_noise: GpsNoiseConfig | None = None,
 ) -> tuple[ControlFit, list[str]]:
     """Fit ``local_from_sfm`` for a reconstruction (it is *not* applied here).
 
@@ -518,6 +566,11 @@ def georeference_reconstruction(
         GPS positions in the local CRS frame (images without GPS are simply absent).
     gcp_xyz_sfm, gcp_xyz_local : ndarray, shape (m, 3)
         Triangulated GCPs (SfM frame) and their surveyed positions (local frame).
+    gps_order : mapping of image name to int, optional
+        Each image's position in capture order (every image in ``gps_xyz_local``).
+    gps_noise : GpsNoiseConfig, optional
+        With ``gps_order`` and ``gps_noise.correlated``, the fixes' errors are modelled
+        as correlated along the flight (see :func:`fit_control`).
 
     Returns
     -------
@@ -534,6 +587,15 @@ def georeference_reconstruction(
             cams.append(np.asarray(image.projection_center(), dtype=float))
     cam = np.array(cams).reshape(-1, 3)
     gps = np.array([gps_xyz_local[n] for n in names], dtype=float).reshape(-1, 3)
+    cov = None
+    if gps_order is not None and gps_noise is not None and gps_noise.correlated and names:
+        cov = GpsCovariance.along_flight(
+            np.array([gps_order[n] for n in names]) + 1,
+            gps_noise.drift_h_m,
+            gps_noise.drift_v_m,
+            gps_noise.white_h_m,
+            gps_noise.white_v_m,
+        )
     initial = None
     if len(names) >= 3:
         opts = pycolmap.RANSACOptions()
@@ -551,5 +613,6 @@ def georeference_reconstruction(
         ransac_max_error_m=ransac_max_error_m,
         initial=initial,
         seed=seed,
+        gps_covariance=cov,
     )
     return fit, names

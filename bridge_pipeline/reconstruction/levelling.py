@@ -16,7 +16,8 @@ these directions over the flight is the model's true vertical, to a fraction of 
 :func:`level_fit` turns a GPS :class:`~bridge_pipeline.reconstruction.georef.ControlFit`
 into a levelled one: the vertical is the inverse-variance combination of the GPS fit's
 and the gimbal's, and scale, heading and position are then fitted to the GPS again with
-the tilt held (4 degrees of freedom). Fits that rest on ground control points are left
+the tilt held (4 degrees of freedom; generalised least squares when the GPS fit was).
+Fits that rest on ground control points are left
 alone: surveyed points fix the tilt far better than any gimbal.
 
 Conventions (DJI's and aviation's): pitch is the optical axis' elevation above the
@@ -39,6 +40,7 @@ from bridge_pipeline.reconstruction.georef import (
     ControlFit,
     Similarity,
     cauchy_weights,
+    gls_refit,
 )
 
 __all__ = ["LevellingResult", "level_fit", "up_in_camera"]
@@ -242,6 +244,10 @@ def level_fit(
         yaw_fit = _fit_scale_heading(p, gps[inl], w)
         w = cauchy_weights(np.linalg.norm(yaw_fit.apply(p) - gps[inl], axis=1))
     levelled = Similarity(yaw_fit.scale, yaw_fit.rotation @ rot, yaw_fit.translation)
+    if fit.gps_covariance is not None:  # the GPS fit's error model, the tilt still held
+        levelled = gls_refit(
+            levelled, cam[inl], gps[inl], fit.gps_covariance.subset(inl), yaw_only=True
+        )
     res_all = levelled.apply(cam) - gps
     a_after = _angles_deg(_up_in_frame(cam_rot, levelled.rotation, up_cam)[used], z)
     new_fit = dataclasses.replace(

@@ -207,6 +207,25 @@ def _gps_table(gps: pd.DataFrame | None, names: Sequence[str]) -> pd.DataFrame:
     return table
 
 
+def capture_order(
+    names: Sequence[str], catalogue: pd.DataFrame | None
+) -> tuple[dict[str, int], str]:
+    """Each image's position in capture order (0-based) and what the order rests on.
+
+    By the catalogue's ``capture_time`` (EXIF DateTimeOriginal; ties by file name) when
+    every image has one, else by file name (drones number their photos in order).
+    """
+    order = sorted(names)
+    by = "file name"
+    if catalogue is not None and {"file", "capture_time"} <= set(catalogue) and len(names):
+        c = catalogue.drop_duplicates("file").set_index("file").reindex(list(names))
+        times = pd.to_datetime(c["capture_time"], errors="coerce", utc=True)
+        if times.notna().all():
+            order = sorted(names, key=lambda n: (times[n], n))
+            by = "capture time"
+    return {n: k for k, n in enumerate(order)}, by
+
+
 def _level_with_gimbal(
     rec: pycolmap.Reconstruction,
     fit: ControlFit,
@@ -391,7 +410,7 @@ def _gcp_report(
     }
 
 
-def _gps_report(names: Sequence[str], fit: ControlFit) -> dict[str, Any]:
+def _gps_report(names: Sequence[str], fit: ControlFit, ordered_by: str) -> dict[str, Any]:
     ok = fit.local_from_sfm is not None
     stats = residual_stats(fit.gps_residuals_local[fit.gps_inliers] if ok else np.zeros((0, 3)))
     per = []
@@ -410,6 +429,8 @@ def _gps_report(names: Sequence[str], fit: ControlFit) -> dict[str, Any]:
         **stats,
         "n_registered_with_gps": len(names),
         "n_outliers": int(len(names) - fit.gps_inliers.sum()) if ok else 0,
+        "error_model": fit.gps_error_model,
+        "ordered_by": ordered_by if fit.gps_covariance is not None else None,
         "per_image": per,
     }
 
@@ -627,6 +648,7 @@ def run_sparse(
             )
             - origin
         )
+    gps_order, gps_ordered_by = capture_order(list(gps_local), gps)
     fit, fit_names = georeference_reconstruction(
         rec,
         gps_local,
@@ -636,6 +658,8 @@ def run_sparse(
         gcp_sigma_m=config.gcp_sigma_m,
         ransac_max_error_m=config.gps_ransac_max_error_m,
         seed=config.seed,
+        gps_order=gps_order,
+        gps_noise=config.gps_noise,
     )
     levelling = None
     if config.level_with_gimbal and fit.local_from_sfm is not None and fit_names:
@@ -647,7 +671,15 @@ def run_sparse(
             else f"not applied: {levelling.reason}",
         )
     georef = _georeference(
-        fit, fit_names, tri, used, crs, origin, has_control=crs is not None, levelling=levelling
+        fit,
+        fit_names,
+        tri,
+        used,
+        crs,
+        origin,
+        has_control=crs is not None,
+        levelling=levelling,
+        gps_ordered_by=gps_ordered_by,
     )
     if fit.local_from_sfm is not None:
         rec.transform(fit.local_from_sfm.to_pycolmap())
@@ -735,10 +767,11 @@ def _georeference(
     *,
     has_control: bool,
     levelling: LevellingResult | None = None,
+    gps_ordered_by: str = "file name",
 ) -> Georeference:
     if not has_control or crs is None or origin is None:
         return Georeference(georeferenced=False, message=NOT_GEOREFERENCED)
-    gps_rep = _gps_report(fit_names, fit) if fit_names else None
+    gps_rep = _gps_report(fit_names, fit, gps_ordered_by) if fit_names else None
     gcp_rep = _gcp_report(tri, used, fit) if tri else None
     crs_fields = {
         "epsg": crs.epsg,

@@ -93,6 +93,7 @@ __all__ = [
     "SynthConfig",
     "generate",
     "generate_sample",
+    "plan_shots",
     "sample_config",
 ]
 
@@ -251,6 +252,33 @@ def _rng(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng(_ss(seed, *key))
 
 
+def _build_scene(config: SynthConfig) -> Scene:
+    return build_scene(
+        config.family,
+        _rng(config.seed, 1),
+        spans=config.spans,
+        azimuth_deg=config.azimuth_deg,
+        bridge_name=config.bridge_name,
+    )
+
+
+def _plan(config: SynthConfig, scene: Scene, date_index: int) -> list[Shot]:
+    return plan_flight(
+        scene,
+        config.intrinsics(),
+        config.flight_options,
+        _rng(config.seed, 101, date_index),
+        date_index=date_index,
+        max_upward_pitch_deg=CAMERA_PRESETS[config.camera].max_upward_pitch_deg,
+    )
+
+
+def plan_shots(config: SynthConfig, date_index: int = 0) -> list[Shot]:
+    """The shots that :func:`generate` flies on date ``date_index``, without rendering:
+    true camera centres and poses, capture times and the GPS error of each fix."""
+    return _plan(config, _build_scene(config), date_index)
+
+
 def _upload_state(upload: Path, expected_hash: str) -> str:
     """``"reuse"``, ``"replace"`` (a synthetic upload with other options) or ``"new"``."""
     if not upload.exists():
@@ -391,13 +419,7 @@ def generate(
         intr = config.intrinsics()
         preset = CAMERA_PRESETS[config.camera]
         t0 = time.perf_counter()
-        scene = build_scene(
-            config.family,
-            _rng(seed, 1),
-            spans=config.spans,
-            azimuth_deg=config.azimuth_deg,
-            bridge_name=config.bridge_name,
-        )
+        scene = _build_scene(config)
         bank = build_texture_bank(_rng(seed, 2))
         distractors = make_distractors(scene, _rng(seed, 3))
         atlas = build_stain_atlas(scene, distractors, _rng(seed, 4))
@@ -433,14 +455,7 @@ def generate(
             start_local = dt.datetime.combine(date, dt.time(0), tzinfo=tz) + dt.timedelta(
                 seconds=round(hour * 3600)
             )
-            shots = plan_flight(
-                scene,
-                intr,
-                config.flight_options,
-                _rng(seed, 101, k),
-                date_index=k,
-                max_upward_pitch_deg=preset.max_upward_pitch_deg,
-            )
+            shots = _plan(config, scene, k)
             mid = start_local + dt.timedelta(seconds=shots[-1].time_s / 2)
             lighting = make_lighting(
                 scene, mid, config.origin.lat_deg, config.origin.lon_deg, tn_az, _rng(seed, 102, k)

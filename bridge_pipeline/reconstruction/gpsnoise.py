@@ -1,0 +1,185 @@
+"""Fitting a similarity to GPS fixes whose errors are correlated along the flight.
+
+A consumer GPS receiver's error is not independent from fix to fix. Besides a bias that
+stays for the whole flight (a translation, which the fit absorbs), it wanders: the
+satellite geometry, the atmosphere and the receiver's filter change slowly, so
+consecutive fixes share most of their error. Weighted least squares treats every fix as
+independent; it then reads the wander as shape and absorbs part of it into the scale and
+rotation. A flight of a bridge is a few tens of metres across, so a few decimetres of
+wander are a percent of scale.
+
+Here the error of fix ``k`` (in capture order) on each axis is modelled as
+
+    e_k = bias + d_k + w_k,    d_k = d_(k-1) + N(0, drift^2),    w_k ~ N(0, white^2 / f_k)
+
+(a random walk over the sequence of fixes plus independent noise; ``f_k`` in (0, 1] is a
+robust weight that lowers the trust in fixes with multipath). Its covariance is
+``drift^2 min(k, l) + white^2 / f_k [k = l]`` plus the bias's constant, which the free
+translation absorbs. The similarity is the generalised least-squares one: residuals are
+whitened with the Cholesky factor of that covariance, per axis (horizontal and vertical
+noise differ), and minimised over scale, rotation and translation with
+:func:`scipy.optimize.least_squares`, from the weighted-least-squares solution.
+
+Robust weights come from the *white* part of each residual (its best linear estimate
+``white^2 / f_k (Sigma^-1 r)_k``): the wander is expected and must not make a fix look
+like an outlier.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+Fitted = tuple[float, np.ndarray, np.ndarray]  # scale, rotation (3, 3), translation (3,)
+
+__all__ = ["GpsCovariance", "gls_similarity", "robust_gls_similarity"]
+
+
+@dataclasses.dataclass(frozen=True)
+class GpsCovariance:
+    """The error covariance of a sequence of GPS fixes, per axis (east, north, up).
+
+    Attributes
+    ----------
+    rank : ndarray of int, shape (n,)
+        Each fix's position in capture order, 1-based (ties share a rank).
+    drift_m : ndarray, shape (3,)
+        Standard deviation of the random walk's step from one fix to the next, per axis.
+    white_m : ndarray, shape (3,)
+        Standard deviation of the independent part, per axis.
+    """
+
+    rank: np.ndarray
+    drift_m: np.ndarray
+    white_m: np.ndarray
+
+    @classmethod
+    def along_flight(
+        cls,
+        rank: np.ndarray,
+        drift_h_m: float,
+        drift_v_m: float,
+        white_h_m: float,
+        white_v_m: float,
+    ) -> GpsCovariance:
+        return cls(
+            np.asarray(rank, dtype=int),
+            np.array([drift_h_m, drift_h_m, drift_v_m], dtype=float),
+            np.array([white_h_m, white_h_m, white_v_m], dtype=float),
+        )
+
+    def subset(self, keep: np.ndarray) -> GpsCovariance:
+        return GpsCovariance(self.rank[keep], self.drift_m, self.white_m)
+
+    def matrices(self, white_factor: np.ndarray | None = None) -> list[np.ndarray]:
+        """The (n, n) covariance of each axis; ``white_factor`` divides the white variance."""
+        k = self.rank.astype(float)
+        walk = np.minimum.outer(k, k)
+        f = np.ones(len(k)) if white_factor is None else np.asarray(white_factor, dtype=float)
+        return [
+            self.drift_m[a] ** 2 * walk + np.diag(self.white_m[a] ** 2 / np.maximum(f, 1e-6))
+            for a in range(3)
+        ]
+
+    def white_part(self, residuals: np.ndarray, white_factor: np.ndarray) -> np.ndarray:
+        """Best linear estimate of the independent part of each residual (n, 3), metres."""
+        out = np.empty_like(residuals)
+        f = np.maximum(np.asarray(white_factor, dtype=float), 1e-6)
+        for a, cov in enumerate(self.matrices(white_factor)):
+            out[:, a] = self.white_m[a] ** 2 / f * cho_solve(cho_factor(cov), residuals[:, a])
+        return out
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def gls_similarity(
+    src: np.ndarray,
+    tgt: np.ndarray,
+    cov: GpsCovariance,
+    initial: Fitted,
+    *,
+    white_factor: np.ndarray | None = None,
+    yaw_only: bool = False,
+) -> Fitted:
+    """Generalised least-squares similarity ``tgt ~ s R src + t`` under ``cov``.
+
+    Parameters
+    ----------
+    src, tgt : ndarray, shape (n, 3)
+        Camera centres (any frame) and their GPS fixes (local metric frame), in the order
+        of ``cov.rank``.
+    cov : GpsCovariance
+    initial : (scale, rotation, translation)
+        Starting point (e.g. the weighted least-squares fit); with ``yaw_only`` its
+        rotation's tilt is held and only the heading about the vertical is refitted.
+    white_factor : ndarray, shape (n,), optional
+        Robust weights in (0, 1]; the white variance of fix ``k`` is divided by it.
+
+    Returns
+    -------
+    scale, rotation (3, 3), translation (3,)
+    """
+    src = np.asarray(src, dtype=float)
+    tgt = np.asarray(tgt, dtype=float)
+    chol = [np.linalg.cholesky(c) for c in cov.matrices(white_factor)]
+    s0, r0, t0 = initial
+    centre = src.mean(axis=0)  # rotate about the centroid: better conditioned
+
+    def unpack(p: np.ndarray) -> Fitted:
+        if yaw_only:
+            rot = _rot_z(p[1]) @ r0
+            t = p[2:5]
+        else:
+            rot = Rotation.from_rotvec(p[1:4]).as_matrix() @ r0
+            t = p[4:7]
+        return float(np.exp(p[0])), rot, t
+
+    t_init = s0 * r0 @ centre + t0
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        s, rot, t = unpack(p)
+        r = s * (src - centre) @ rot.T + t - tgt
+        return np.concatenate([solve_triangular(chol[a], r[:, a], lower=True) for a in range(3)])
+
+    n_rot = 1 if yaw_only else 3
+    p0 = np.concatenate([[np.log(s0)], np.zeros(n_rot), t_init])
+    sol = least_squares(residuals, p0, method="lm", xtol=1e-12, ftol=1e-12)
+    s, rot, t = unpack(sol.x)
+    return s, rot, t - s * rot @ centre
+
+
+def robust_gls_similarity(
+    src: np.ndarray,
+    tgt: np.ndarray,
+    cov: GpsCovariance,
+    initial: Fitted,
+    weights: Callable[[np.ndarray], np.ndarray],
+    *,
+    iterations: int = 8,
+    yaw_only: bool = False,
+) -> tuple[Fitted, np.ndarray]:
+    """:func:`gls_similarity` with iteratively reweighted fixes.
+
+    ``weights`` maps the distances (n,) of the residuals' white parts (metres) to robust
+    weights in (0, 1] (e.g. Cauchy's). Returns ``((scale, rotation, translation),
+    white_factor)``.
+    """
+    src = np.asarray(src, dtype=float)
+    tgt = np.asarray(tgt, dtype=float)
+    factor = np.ones(len(src))
+    fitted = initial
+    for k in range(iterations + 1):
+        if k:
+            s, rot, t = fitted
+            r = s * src @ rot.T + t - tgt
+            factor = weights(np.linalg.norm(cov.white_part(r, factor), axis=1))
+        fitted = gls_similarity(src, tgt, cov, fitted, white_factor=factor, yaw_only=yaw_only)
+    return fitted, factor
