@@ -23,7 +23,7 @@ Rows (each one call of ``bridge_pipeline.reconstruction.run_sparse``, as the ass
 
     .venv/bin/python bench/bench_sparse.py [--only fountain,entry,lund,synthetic]
         [--variants known-K] [--synthetic-sizes 30,60]
-        [--max-image-size 3200] [--json rows.json]
+        [--max-image-size 3200] [--no-gcps] [--default-only] [--json rows.json]
 
 Reads ``../shared/data`` (or ``$BRIDGE_PIPELINE_SHARED_DATA``); exits with a message when
 it is absent. Runs one reconstruction at a time; expect minutes per row on 2 cores.
@@ -402,7 +402,12 @@ def count_false_pairs(db_path: Path, upload: Path, *, max_error_px: float = 4.0)
 
 
 def bench_synthetic(
-    config: SparseConfig, rows: list[dict], sizes: list[int], *, with_gcps: bool = True
+    config: SparseConfig,
+    rows: list[dict],
+    sizes: list[int],
+    *,
+    with_gcps: bool = True,
+    default_only: bool = False,
 ) -> None:
     try:
         from bridge_pipeline.synthetic import generate, sample_config
@@ -426,11 +431,12 @@ def bench_synthetic(
         catalogue = build_catalogue(upload, names).catalogue
         flight = read_flight_json(upload / "flight.json")
         variants = [("GPS", None)]
-        if n == sizes[0]:  # side by side: without the gimbal levelling, and with the GPS
+        if n == sizes[0] and not default_only:
+            # side by side: without the gimbal levelling, and with the GPS
             # errors taken as independent (weighted least squares)
             variants.append(("GPS, independent errors", None))
             variants.append(("GPS, not levelled", None))
-        if with_gcps and n == sizes[0]:
+        if with_gcps and n == sizes[0] and not default_only:
             gcps = upload.parent / f"gcps-{n}.csv"
             if make_gcps_csv(upload, gcps):
                 variants.append(("GPS + GCPs", gcps))
@@ -503,6 +509,11 @@ def main() -> int:
     )
     ap.add_argument("--no-gcps", action="store_true", help="synthetic: skip the GCP row")
     ap.add_argument(
+        "--default-only",
+        action="store_true",
+        help="synthetic: only the default GPS row per size (e.g. for the cost ratio)",
+    )
+    ap.add_argument(
         "--variants",
         default="",
         help="Strecha variants: defaults,known-K,known-K-fixed (default all)",
@@ -528,7 +539,9 @@ def main() -> int:
         bench_lund(config, rows)
     if "synthetic" in only:
         sizes = [int(v) for v in args.synthetic_sizes.split(",")]
-        bench_synthetic(config, rows, sizes, with_gcps=not args.no_gcps)
+        bench_synthetic(
+            config, rows, sizes, with_gcps=not args.no_gcps, default_only=args.default_only
+        )
     print(f"\nsparse reconstruction, max_image_size_px={config.max_image_size_px}")
     print_table(rows)
     if args.json:
