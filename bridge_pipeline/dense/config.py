@@ -110,6 +110,9 @@ class DenseConfig(HashedConfig):
     plane_score_scale : float
         Planes are scored on images resized by this factor (0.5: a quarter of the
         pixels); depths are then computed at full size from the winning plane.
+    plane_ransac_sample : int
+        Each plane's RANSAC runs on at most this many of the remaining points (its
+        inliers are then counted over all of them).
     fusion_min_num_pixels : int
         A fused point needs at least this many consistent depth-map pixels (views).
     fusion_max_reproj_error_px : float
@@ -182,6 +185,7 @@ class DenseConfig(HashedConfig):
     plane_max_view_angle_deg: float = 60.0
     plane_score_scale: float = 0.5
     plane_interior_px: int = 1
+    plane_ransac_sample: int = 8000
     fusion_min_num_pixels: int = 2
     fusion_max_reproj_error_px: float = 2.0
     fusion_max_depth_error: float = 0.01
@@ -233,6 +237,8 @@ class DenseConfig(HashedConfig):
         ):
             if not getattr(self, field) > 0:
                 raise ValueError(f"{field} must be > 0, got {getattr(self, field)!r}")
+        if self.plane_ransac_sample < 100:
+            raise ValueError(f"plane_ransac_sample must be >= 100, got {self.plane_ransac_sample}")
         if not 3 <= self.plane_sparse_min_patch_support <= self.plane_sparse_min_support:
             raise ValueError(
                 "plane_sparse_min_patch_support must be >= 3 and <= plane_sparse_min_support, "

@@ -110,14 +110,20 @@ def _homography(k_new: np.ndarray, r_rect_from_cam: np.ndarray, k_old: np.ndarra
     return k_new @ r_rect_from_cam @ np.linalg.inv(k_old)
 
 
+def _linear_in_pixels(row: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``row . [u, v, 1]`` for every pixel (u, v) of a (height, width) image, float64."""
+    u = np.arange(width, dtype=np.float64)[None, :]
+    v = np.arange(height, dtype=np.float64)[:, None]
+    return row[0] * u + (row[1] * v + row[2])
+
+
 def _sampling_maps(h_src_from_out: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
     """``cv2.remap`` maps: for each output pixel, where to sample the source image."""
-    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    p = np.stack([u, v, np.ones_like(u)], axis=-1) @ h_src_from_out.T
+    pz = _linear_in_pixels(h_src_from_out[2], width, height)
     with np.errstate(divide="ignore", invalid="ignore"):
-        mx = (p[..., 0] / p[..., 2]).astype(np.float32)
-        my = (p[..., 1] / p[..., 2]).astype(np.float32)
-    bad = ~(p[..., 2] > 0)
+        mx = (_linear_in_pixels(h_src_from_out[0], width, height) / pz).astype(np.float32)
+        my = (_linear_in_pixels(h_src_from_out[1], width, height) / pz).astype(np.float32)
+    bad = ~(pz > 0)
     mx[bad] = -1.0
     my[bad] = -1.0
     return mx, my
@@ -220,7 +226,8 @@ def depth_from_pair(
     z_ref_rect = cv2.remap(z_rect.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderValue=0)
     full = cv2.remap(valid.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderValue=0)
     z_ref_rect[full < 0.999] = 0.0
-    ray_rect_z = ref.pixel_rays() @ r1[2]
+    # z in the rectified frame of each reference ray K^-1 [u, v, 1]: linear in u and v
+    ray_rect_z = _linear_in_pixels(np.linalg.inv(ref.K).T @ r1[2], ref.width, ref.height)
     depth = np.where(z_ref_rect > 0, z_ref_rect / ray_rect_z, 0.0).astype(np.float32)
     depth[(depth < z_near) | (depth > z_far)] = 0.0
     return depth

@@ -411,6 +411,7 @@ def _plane_pass(
         max_planes=config.max_planes,
         margin_m=config.plane_margin_gsd * gsd,
         patch_radius_m=config.plane_sparse_patch_gsd * gsd,
+        sample=config.plane_ransac_sample,
         seed=config.seed,
     )
     summary["n_sparse_planes"] = len(sparse_planes)
@@ -424,6 +425,7 @@ def _plane_pass(
             min_support=config.plane_min_support,
             max_planes=config.max_planes,
             margin_m=config.plane_margin_gsd * gsd,
+            sample=config.plane_ransac_sample,
             seed=config.seed,
         )
         planes += sparse_planes

@@ -308,20 +308,29 @@ def plane_sweep_depth(
     mu_i = _box(ref_f, k)
     var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
     textured = var_i > min_texture**2
-    rays = ref.pixel_rays().astype(np.float32)
-    ray_norm = np.linalg.norm(rays, axis=-1)
+    # A camera-frame vector's dot product with the ray of pixel (u, v), K^-1 [u, v, 1], is
+    # linear in u and v: a . ray = g . [u, v, 1] with g = K^-T a. Per plane, depth and
+    # in-plane coordinates are then a few (h, w) operations, without (h, w, 3) rays.
+    kinv = np.linalg.inv(ref.K)
+    u_px = np.arange(w, dtype=np.float32)[None, :]
+    v_px = np.arange(h, dtype=np.float32)[:, None]
+
+    def along(vec: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
+        g = (kinv.T @ vec).astype(np.float32)
+        return g[0] * u_px[:, roi[1]] + (g[1] * v_px[roi[0]] + g[2])
+
+    full = (slice(0, h), slice(0, w))
+    ray_norm = np.sqrt(sum(along(e, full) ** 2 for e in np.eye(3)))
     srcs = [(g.astype(np.float32), v) for g, v in sources]
     ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
     best = np.full((h, w), -1.0, np.float32)
     depth = np.zeros((h, w), np.float32)
-    normals = np.zeros((h, w, 3), np.float32)
     index = np.full((h, w), -1, np.int32)
     need = min(min_views, len(srcs))
     if need == 0:
-        return PlaneSweepResult(depth, normals, best, index)
+        return PlaneSweepResult(depth, np.zeros((h, w, 3), np.float32), best, index)
     z_near, z_far = depth_range_m
-    cos_max = np.cos(np.radians(max_incidence_deg))
-    kinv = np.linalg.inv(ref.K)
+    cos_max = np.float32(np.cos(np.radians(max_incidence_deg)))
     kernel = np.ones((k, k), np.uint8)
     for p_idx, plane in enumerate(planes):
         box = _plane_box(plane, ref, pad=k)
@@ -329,20 +338,21 @@ def plane_sweep_depth(
             continue
         x0, y0, x1, y1 = box
         roi = (slice(y0, y1), slice(x0, x1))
-        n_c, d_c, n_face = _in_camera(plane, ref)
-        r = rays[roi]
-        denom = r @ n_c
+        n_c, d_c, _ = _in_camera(plane, ref)
+        denom = along(n_c, roi)
         with np.errstate(divide="ignore", invalid="ignore"):
-            z = -d_c / denom
+            z = np.float32(-d_c) / denom
         mask = (z > z_near) & (z < z_far) & (np.abs(denom) > cos_max * ray_norm[roi])
         mask &= textured[roi]
         if mask.sum() < 50:
             continue
         # in-plane coordinates, in the camera frame: (z ray - centre_cam) . axes_cam
         centre_c = ref.R @ plane.centre + ref.t
-        uv = (r * z[..., None] - centre_c) @ (plane.axes @ ref.R.T).T
-        mask &= (uv[..., 0] >= plane.extent[0, 0]) & (uv[..., 0] <= plane.extent[0, 1])
-        mask &= (uv[..., 1] >= plane.extent[1, 0]) & (uv[..., 1] <= plane.extent[1, 1])
+        for j in range(2):
+            axis_c = ref.R @ plane.axes[j]
+            coord = z * along(axis_c, roi)
+            coord -= np.float32(centre_c @ axis_c)
+            mask &= (coord >= plane.extent[j, 0]) & (coord <= plane.extent[j, 1])
         if mask.sum() < 50:
             continue
         size = (x1 - x0, y1 - y0)
@@ -354,11 +364,13 @@ def plane_sweep_depth(
             r_rel = src.R @ ref.R.T
             t_rel = src.t - r_rel @ ref.t
             hom = src.K @ (r_rel - np.outer(t_rel, n_c) / d_c) @ kinv @ shift
-            warped = cv2.warpPerspective(
-                src_f, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-            )
             inside = cv2.warpPerspective(
                 one, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+            )
+            if not cv2.countNonZero(inside):  # the neighbour does not see this box
+                continue
+            warped = cv2.warpPerspective(
+                src_f, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             )
             mu_w = _box(warped, k)
             var_w = _box(warped * warped, k)
@@ -380,7 +392,6 @@ def plane_sweep_depth(
         best[roi][win] = score[win]
         depth[roi][win] = z[win]
         index[roi][win] = p_idx
-        normals[roi][win] = n_face
     keep = best >= min_ncc
     if interior_px > 0:
         # a window that straddles a face's edge scores the edge, not the pixel: keep only
@@ -389,10 +400,18 @@ def plane_sweep_depth(
         kern = np.ones((2 * interior_px + 1, 2 * interior_px + 1), np.uint8)
         keep &= (cv2.erode(lab, kern) == lab) & (cv2.dilate(lab, kern) == lab)
     depth[~keep] = 0.0
-    normals[~keep] = 0.0
     index[~keep] = -1
     best[~keep] = -1.0
-    return PlaneSweepResult(depth, normals.astype(np.float32), best, index)
+    return PlaneSweepResult(depth, _facing_normals(planes, ref, index), best, index)
+
+
+def _facing_normals(planes: list[Plane], view: PinholeView, index: np.ndarray) -> np.ndarray:
+    """(h, w, 3) float32: the normal (camera frame, facing the camera) of plane
+    ``index``; 0 where ``index`` is -1."""
+    table = np.zeros((len(planes) + 1, 3), np.float32)  # the last row: index -1
+    for k, plane in enumerate(planes):
+        table[k] = _in_camera(plane, view)[2]
+    return table[index]
 
 
 def _scaled_view(view: PinholeView, s: float) -> PinholeView:
@@ -416,24 +435,25 @@ def _scaled_sweep(ref_gray, ref, sources, planes, depth_range_m, s, **kw) -> Pla
     h, w = ref.height, ref.width
     index = cv2.resize(coarse.plane, (w, h), interpolation=cv2.INTER_NEAREST)
     score = cv2.resize(coarse.score, (w, h), interpolation=cv2.INTER_NEAREST)
+    # depth of pixel (u, v) on plane n . x + d = 0: -d / (n . K^-1 [u, v, 1]), linear in
+    # u and v below the fraction
+    kinv = np.linalg.inv(ref.K)
     cam = [_in_camera(p, ref) for p in planes]
-    n_c = np.array([c[0] for c in cam]).reshape(-1, 3)
+    g = np.array([kinv.T @ c[0] for c in cam]).reshape(-1, 3)
     d_c = np.array([c[1] for c in cam])
-    facing = np.array([c[2] for c in cam], np.float32).reshape(-1, 3)
     on = index >= 0
     sel = index[on]
     ys, xs = np.nonzero(on)
-    rays = ref.rays(xs, ys)
     z_near, z_far = depth_range_m
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = -d_c[sel] / np.sum(rays * n_c[sel], axis=-1)
+        z = -d_c[sel] / (g[sel, 0] * xs + g[sel, 1] * ys + g[sel, 2])
     z = np.where((z > z_near) & (z < z_far), z, 0.0)
     depth = np.zeros((h, w), np.float32)
-    normals = np.zeros((h, w, 3), np.float32)
     depth[on] = z
-    normals[on] = facing[sel]
+    # the winner's normal, as its index: nearest-neighbour upsampling of the coarse map
+    normals = cv2.resize(coarse.normals, (w, h), interpolation=cv2.INTER_NEAREST)
     bad = depth <= 0
+    index[bad] = -1
+    score[bad] = -1.0
     normals[bad] = 0.0
-    index = np.where(bad, -1, index).astype(np.int32)
-    score = np.where(bad, -1.0, score).astype(np.float32)
     return PlaneSweepResult(depth, normals, score, index)

@@ -15,7 +15,8 @@ def _grid(x: tuple[float, float], y: tuple[float, float], step: float) -> np.nda
     return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
 
-def test_detect_planes_finds_faces_and_splits_coplanar_patches():
+@pytest.mark.parametrize("sample", [20000, 1000])  # RANSAC on all the points / a subset
+def test_detect_planes_finds_faces_and_splits_coplanar_patches(sample):
     rng = np.random.default_rng(0)
     # two separate patches of the ground z = 0 and a wall y = 3 standing on neither
     left = _grid((0, 2), (0, 2), 0.02)
@@ -26,7 +27,9 @@ def test_detect_planes_finds_faces_and_splits_coplanar_patches():
     wall = np.column_stack([wall[:, 0], np.full(len(wall), 3.0), wall[:, 1]])
     noise = rng.uniform([0, 0, 0], [6, 3, 2.5], (500, 3))
     pts = np.vstack([ground, wall]) + rng.normal(0, 0.003, (len(ground) + len(wall), 3))
-    planes = detect_planes(np.vstack([pts, noise]), voxel_m=0.04, distance_m=0.015, margin_m=0.0)
+    planes = detect_planes(
+        np.vstack([pts, noise]), voxel_m=0.04, distance_m=0.015, margin_m=0.0, sample=sample
+    )
     assert len(planes) == 3
     normals = np.abs([p.normal for p in planes])
     vertical = [p for p, n in zip(planes, normals, strict=True) if n[2] > 0.999]
@@ -177,4 +180,6 @@ def test_config_checks_the_plane_settings():
         DenseConfig(plane_sparse_min_patch_support=2)
     with pytest.raises(ValueError, match="plane_sparse_min_patch_support"):
         DenseConfig(plane_sparse_min_support=10, plane_sparse_min_patch_support=12)
+    with pytest.raises(ValueError, match="plane_ransac_sample"):
+        DenseConfig(plane_ransac_sample=10)
     assert DenseConfig().hash != DenseConfig(planes=False).hash
