@@ -78,9 +78,7 @@ def draw(rng, n, under, drift_h, drift_v, white_h, white_v) -> np.ndarray:
 def scale_errors(centres: np.ndarray, errors: list[np.ndarray]) -> dict[str, np.ndarray]:
     n = len(centres)
     noise = GpsNoiseConfig()
-    cov = GpsCovariance.along_flight(
-        np.arange(1, n + 1), noise.drift_h_m, noise.drift_v_m, noise.white_h_m, noise.white_v_m
-    )
+    cov = GpsCovariance.for_flight(np.arange(1, n + 1), noise)
     none = np.zeros((0, 3))
     out: dict[str, list[float]] = {"independent": [], "correlated": []}
     for e in errors:

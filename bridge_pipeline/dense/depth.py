@@ -61,13 +61,6 @@ class PinholeView:
         uv1 = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
         return uv1 @ np.linalg.inv(self.K).T
 
-    def pixel_rays(self) -> np.ndarray:
-        """(height, width, 3) camera-frame rays of every pixel (z = 1)."""
-        u, v = np.meshgrid(
-            np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64)
-        )
-        return self.rays(u, v)
-
 
 def write_colmap_array(path: Path, array: np.ndarray) -> None:
     """Write a (h, w) or (h, w, c) float32 array as a COLMAP ``Mat<float>`` file."""
@@ -110,19 +103,30 @@ def _homography(k_new: np.ndarray, r_rect_from_cam: np.ndarray, k_old: np.ndarra
     return k_new @ r_rect_from_cam @ np.linalg.inv(k_old)
 
 
-def _linear_in_pixels(row: np.ndarray, width: int, height: int) -> np.ndarray:
-    """``row . [u, v, 1]`` for every pixel (u, v) of a (height, width) image, float64."""
-    u = np.arange(width, dtype=np.float64)[None, :]
-    v = np.arange(height, dtype=np.float64)[:, None]
-    return row[0] * u + (row[1] * v + row[2])
+def linear_in_pixels(
+    row: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    x0: int = 0,
+    y0: int = 0,
+    dtype: type = np.float64,
+) -> np.ndarray:
+    """``row . [u, v, 1]`` for the pixels ``x0 <= u < x0 + width``, ``y0 <= v < y0 +
+    height``, shape (height, width). With ``row = K^-T a`` it is ``a`` dotted with each
+    pixel's ray ``K^-1 [u, v, 1]``: no (h, w, 3) array of rays is needed."""
+    g = np.asarray(row).astype(dtype)
+    u = np.arange(x0, x0 + width, dtype=dtype)[None, :]
+    v = np.arange(y0, y0 + height, dtype=dtype)[:, None]
+    return g[0] * u + (g[1] * v + g[2])
 
 
 def _sampling_maps(h_src_from_out: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
     """``cv2.remap`` maps: for each output pixel, where to sample the source image."""
-    pz = _linear_in_pixels(h_src_from_out[2], width, height)
+    pz = linear_in_pixels(h_src_from_out[2], width, height)
     with np.errstate(divide="ignore", invalid="ignore"):
-        mx = (_linear_in_pixels(h_src_from_out[0], width, height) / pz).astype(np.float32)
-        my = (_linear_in_pixels(h_src_from_out[1], width, height) / pz).astype(np.float32)
+        mx = (linear_in_pixels(h_src_from_out[0], width, height) / pz).astype(np.float32)
+        my = (linear_in_pixels(h_src_from_out[1], width, height) / pz).astype(np.float32)
     bad = ~(pz > 0)
     mx[bad] = -1.0
     my[bad] = -1.0
@@ -227,7 +231,7 @@ def depth_from_pair(
     full = cv2.remap(valid.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderValue=0)
     z_ref_rect[full < 0.999] = 0.0
     # z in the rectified frame of each reference ray K^-1 [u, v, 1]: linear in u and v
-    ray_rect_z = _linear_in_pixels(np.linalg.inv(ref.K).T @ r1[2], ref.width, ref.height)
+    ray_rect_z = linear_in_pixels(np.linalg.inv(ref.K).T @ r1[2], ref.width, ref.height)
     depth = np.where(z_ref_rect > 0, z_ref_rect / ray_rect_z, 0.0).astype(np.float32)
     depth[(depth < z_near) | (depth > z_far)] = 0.0
     return depth

@@ -36,7 +36,7 @@ import dataclasses
 import cv2
 import numpy as np
 
-from bridge_pipeline.dense.depth import PinholeView
+from bridge_pipeline.dense.depth import PinholeView, linear_in_pixels
 
 __all__ = ["Plane", "PlaneSweepResult", "detect_planes", "plane_sweep_depth"]
 
@@ -308,19 +308,16 @@ def plane_sweep_depth(
     mu_i = _box(ref_f, k)
     var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
     textured = var_i > min_texture**2
-    # A camera-frame vector's dot product with the ray of pixel (u, v), K^-1 [u, v, 1], is
-    # linear in u and v: a . ray = g . [u, v, 1] with g = K^-T a. Per plane, depth and
-    # in-plane coordinates are then a few (h, w) operations, without (h, w, 3) rays.
+    # A camera-frame vector's dot product with each pixel's ray is linear in the pixel
+    # coordinates: per plane, depth and in-plane coordinates are a few (h, w) operations.
     kinv = np.linalg.inv(ref.K)
-    u_px = np.arange(w, dtype=np.float32)[None, :]
-    v_px = np.arange(h, dtype=np.float32)[:, None]
 
-    def along(vec: np.ndarray, roi: tuple[slice, slice]) -> np.ndarray:
-        g = (kinv.T @ vec).astype(np.float32)
-        return g[0] * u_px[:, roi[1]] + (g[1] * v_px[roi[0]] + g[2])
+    def along(vec: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        x0, y0, x1, y1 = box
+        row = kinv.T @ vec
+        return linear_in_pixels(row, x1 - x0, y1 - y0, x0=x0, y0=y0, dtype=np.float32)
 
-    full = (slice(0, h), slice(0, w))
-    ray_norm = np.sqrt(sum(along(e, full) ** 2 for e in np.eye(3)))
+    ray_norm = np.sqrt(sum(along(e, (0, 0, w, h)) ** 2 for e in np.eye(3)))
     srcs = [(g.astype(np.float32), v) for g, v in sources]
     ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
     best = np.full((h, w), -1.0, np.float32)
@@ -339,7 +336,7 @@ def plane_sweep_depth(
         x0, y0, x1, y1 = box
         roi = (slice(y0, y1), slice(x0, x1))
         n_c, d_c, _ = _in_camera(plane, ref)
-        denom = along(n_c, roi)
+        denom = along(n_c, box)
         with np.errstate(divide="ignore", invalid="ignore"):
             z = np.float32(-d_c) / denom
         mask = (z > z_near) & (z < z_far) & (np.abs(denom) > cos_max * ray_norm[roi])
@@ -350,7 +347,7 @@ def plane_sweep_depth(
         centre_c = ref.R @ plane.centre + ref.t
         for j in range(2):
             axis_c = ref.R @ plane.axes[j]
-            coord = z * along(axis_c, roi)
+            coord = z * along(axis_c, box)
             coord -= np.float32(centre_c @ axis_c)
             mask &= (coord >= plane.extent[j, 0]) & (coord <= plane.extent[j, 1])
         if mask.sum() < 50:

@@ -385,12 +385,10 @@ def fit_control(
                 sim = solve(inliers, all_gcp)
         if inliers.sum() >= _IRLS_MIN_FIXES:
             sim = _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp)
-            if gps_covariance is not None and m == 0:
-                sim = gls_refit(sim, cam[inliers], gps[inliers], gps_covariance.subset(inliers))
-            else:
-                gps_covariance = None
-        else:
+        if inliers.sum() < _IRLS_MIN_FIXES or m:  # GCPs decide, or too few fixes
             gps_covariance = None
+        if gps_covariance is not None:
+            sim = gls_refit(sim, cam[inliers], gps[inliers], gps_covariance.subset(inliers))
     except ValueError as exc:
         return failed(f"the control points cannot determine a similarity: {exc}")
 
@@ -589,13 +587,7 @@ def georeference_reconstruction(
     gps = np.array([gps_xyz_local[n] for n in names], dtype=float).reshape(-1, 3)
     cov = None
     if gps_order is not None and gps_noise is not None and gps_noise.correlated and names:
-        cov = GpsCovariance.along_flight(
-            np.array([gps_order[n] for n in names]) + 1,
-            gps_noise.drift_h_m,
-            gps_noise.drift_v_m,
-            gps_noise.white_h_m,
-            gps_noise.white_v_m,
-        )
+        cov = GpsCovariance.for_flight(np.array([gps_order[n] for n in names]) + 1, gps_noise)
     initial = None
     if len(names) >= 3:
         opts = pycolmap.RANSACOptions()

@@ -31,13 +31,15 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.linalg import cho_solve, solve_triangular
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from bridge_pipeline.reconstruction.config import GpsNoiseConfig
+
 Fitted = tuple[float, np.ndarray, np.ndarray]  # scale, rotation (3, 3), translation (3,)
 
-__all__ = ["GpsCovariance", "gls_similarity", "robust_gls_similarity"]
+__all__ = ["GpsCovariance", "gls_similarity", "robust_gls_similarity", "rotation_about_z"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +49,7 @@ class GpsCovariance:
     Attributes
     ----------
     rank : ndarray of int, shape (n,)
-        Each fix's position in capture order, 1-based (ties share a rank).
+        Each fix's position in capture order, 1-based.
     drift_m : ndarray, shape (3,)
         Standard deviation of the random walk's step from one fix to the next, per axis.
     white_m : ndarray, shape (3,)
@@ -59,43 +61,43 @@ class GpsCovariance:
     white_m: np.ndarray
 
     @classmethod
-    def along_flight(
-        cls,
-        rank: np.ndarray,
-        drift_h_m: float,
-        drift_v_m: float,
-        white_h_m: float,
-        white_v_m: float,
-    ) -> GpsCovariance:
+    def for_flight(cls, rank: np.ndarray, noise: GpsNoiseConfig) -> GpsCovariance:
+        """The covariance of fixes at capture positions ``rank`` (1-based) under ``noise``."""
         return cls(
             np.asarray(rank, dtype=int),
-            np.array([drift_h_m, drift_h_m, drift_v_m], dtype=float),
-            np.array([white_h_m, white_h_m, white_v_m], dtype=float),
+            np.array([noise.drift_h_m, noise.drift_h_m, noise.drift_v_m], dtype=float),
+            np.array([noise.white_h_m, noise.white_h_m, noise.white_v_m], dtype=float),
         )
 
     def subset(self, keep: np.ndarray) -> GpsCovariance:
         return GpsCovariance(self.rank[keep], self.drift_m, self.white_m)
 
-    def matrices(self, white_factor: np.ndarray | None = None) -> list[np.ndarray]:
-        """The (n, n) covariance of each axis; ``white_factor`` divides the white variance."""
+    def cholesky(self, white_factor: np.ndarray | None = None) -> list[np.ndarray]:
+        """Lower Cholesky factor of the (n, n) covariance of each axis; ``white_factor``
+        divides the white variance."""
         k = self.rank.astype(float)
         walk = np.minimum.outer(k, k)
         f = np.ones(len(k)) if white_factor is None else np.asarray(white_factor, dtype=float)
+        white = np.maximum(f, 1e-6)
         return [
-            self.drift_m[a] ** 2 * walk + np.diag(self.white_m[a] ** 2 / np.maximum(f, 1e-6))
+            np.linalg.cholesky(self.drift_m[a] ** 2 * walk + np.diag(self.white_m[a] ** 2 / white))
             for a in range(3)
         ]
 
-    def white_part(self, residuals: np.ndarray, white_factor: np.ndarray) -> np.ndarray:
-        """Best linear estimate of the independent part of each residual (n, 3), metres."""
+    def white_part(
+        self, residuals: np.ndarray, white_factor: np.ndarray, chol: list[np.ndarray]
+    ) -> np.ndarray:
+        """Best linear estimate of the independent part of each residual (n, 3), metres;
+        ``chol``: :meth:`cholesky` of the same ``white_factor``."""
         out = np.empty_like(residuals)
         f = np.maximum(np.asarray(white_factor, dtype=float), 1e-6)
-        for a, cov in enumerate(self.matrices(white_factor)):
-            out[:, a] = self.white_m[a] ** 2 / f * cho_solve(cho_factor(cov), residuals[:, a])
+        for a in range(3):
+            out[:, a] = self.white_m[a] ** 2 / f * cho_solve((chol[a], True), residuals[:, a])
         return out
 
 
-def _rot_z(angle: float) -> np.ndarray:
+def rotation_about_z(angle: float) -> np.ndarray:
+    """The rotation by ``angle`` (radians) about the vertical axis."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -127,15 +129,21 @@ def gls_similarity(
     -------
     scale, rotation (3, 3), translation (3,)
     """
+    return _gls(src, tgt, cov.cholesky(white_factor), initial, yaw_only)
+
+
+def _gls(
+    src: np.ndarray, tgt: np.ndarray, chol: list[np.ndarray], initial: Fitted, yaw_only: bool
+) -> Fitted:
+    """:func:`gls_similarity` with the covariance's Cholesky factors given."""
     src = np.asarray(src, dtype=float)
     tgt = np.asarray(tgt, dtype=float)
-    chol = [np.linalg.cholesky(c) for c in cov.matrices(white_factor)]
     s0, r0, t0 = initial
     centre = src.mean(axis=0)  # rotate about the centroid: better conditioned
 
     def unpack(p: np.ndarray) -> Fitted:
         if yaw_only:
-            rot = _rot_z(p[1]) @ r0
+            rot = rotation_about_z(p[1]) @ r0
             t = p[2:5]
         else:
             rot = Rotation.from_rotvec(p[1:4]).as_matrix() @ r0
@@ -175,11 +183,12 @@ def robust_gls_similarity(
     src = np.asarray(src, dtype=float)
     tgt = np.asarray(tgt, dtype=float)
     factor = np.ones(len(src))
-    fitted = initial
-    for k in range(iterations + 1):
-        if k:
-            s, rot, t = fitted
-            r = s * src @ rot.T + t - tgt
-            factor = weights(np.linalg.norm(cov.white_part(r, factor), axis=1))
-        fitted = gls_similarity(src, tgt, cov, fitted, white_factor=factor, yaw_only=yaw_only)
+    chol = cov.cholesky(factor)
+    fitted = _gls(src, tgt, chol, initial, yaw_only)
+    for _ in range(iterations):
+        s, rot, t = fitted
+        r = s * src @ rot.T + t - tgt
+        factor = weights(np.linalg.norm(cov.white_part(r, factor, chol), axis=1))
+        chol = cov.cholesky(factor)
+        fitted = _gls(src, tgt, chol, fitted, yaw_only)
     return fitted, factor

@@ -42,6 +42,7 @@ from bridge_pipeline.reconstruction.georef import (
     cauchy_weights,
     gls_refit,
 )
+from bridge_pipeline.reconstruction.gpsnoise import rotation_about_z
 
 __all__ = ["LevellingResult", "level_fit", "up_in_camera"]
 
@@ -142,9 +143,7 @@ def _fit_scale_heading(p: np.ndarray, g: np.ndarray, w: np.ndarray) -> Similarit
     pc, gc = p - w @ p, g - w @ g
     sxx = float(w @ (pc[:, 0] * gc[:, 0] + pc[:, 1] * gc[:, 1]))
     sxy = float(w @ (pc[:, 0] * gc[:, 1] - pc[:, 1] * gc[:, 0]))
-    theta = math.atan2(sxy, sxx)
-    c, s = math.cos(theta), math.sin(theta)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rz = rotation_about_z(math.atan2(sxy, sxx))
     q = pc @ rz.T
     scale = float(w @ np.sum(q * gc, axis=1)) / float(w @ np.sum(pc * pc, axis=1))
     return Similarity(scale, rz, (w @ g) - scale * rz @ (w @ p))

@@ -25,9 +25,7 @@ NOISE = GpsNoiseConfig()
 
 
 def _cov(n: int, noise: GpsNoiseConfig = NOISE) -> GpsCovariance:
-    return GpsCovariance.along_flight(
-        np.arange(1, n + 1), noise.drift_h_m, noise.drift_v_m, noise.white_h_m, noise.white_v_m
-    )
+    return GpsCovariance.for_flight(np.arange(1, n + 1), noise)
 
 
 def _gps_error(rng, n, drift=(0.12, 0.12, 0.25), white=(0.3, 0.3, 0.6), bias=(1.2, 1.2, 2.5)):
