@@ -515,14 +515,17 @@ def main(argv=None) -> int:
         "--timing", action="store_true",
         help="only time the stage (truth masks) with 1 and 2 worker processes",
     )  # fmt: skip
-    ap.add_argument("--gauge-seed", type=int, default=1, help="which cracks are read on site")
+    ap.add_argument(
+        "--gauge-seed", default="1",
+        help="which cracks are read on site: a seed, or seeds (1,2,3,4: one calibrated row each)",
+    )  # fmt: skip
     ap.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE",
         help="override a MappingConfig field of every row (JSON value), repeatable",
     )  # fmt: skip
     args = ap.parse_args(argv)
 
-    from bridge_pipeline.mapping import MappingConfig, run_mapping
+    from bridge_pipeline.mapping import MappingConfig, MappingError, run_mapping
     from bridge_pipeline.synthetic import generate, sample_config
 
     overrides = {}
@@ -562,13 +565,19 @@ def main(argv=None) -> int:
                     process_images(sorted(up.glob("*.JPG")), ddir, workers=2)
             runs = [(m, "mask") for m in args.methods.split(",")]
             runs.insert(1, ("zbuffer", "photometric"))
-            gauges_csv = st / "crack_gauges.csv"
-            gauged: frozenset = frozenset()
+            # One calibrated row per draw of read cracks (the first draw's cracks are also
+            # left out of the other rows' width figures).
+            draws: dict[str, tuple[Path, frozenset]] = {}
             if args.gauges > 0:
-                gauged = frozenset(
-                    write_gauges(up, sparse, truth, args.gauges, args.gauge_seed, gauges_csv)
-                )
-                runs.insert(2, ("zbuffer", "gauged"))
+                for i, seed in enumerate(int(x) for x in str(args.gauge_seed).split(",")):
+                    label = "gauged" if i == 0 else f"gauged-s{seed}"
+                    csv = st / ("crack_gauges.csv" if i == 0 else f"crack_gauges_s{seed}.csv")
+                    draws[label] = (
+                        csv,
+                        frozenset(write_gauges(up, sparse, truth, args.gauges, seed, csv)),
+                    )
+                    runs.insert(2 + i, ("zbuffer", label))
+            first_draw = next(iter(draws.values()), (None, frozenset()))[1]
             if masks == "detector":  # the report's method on the truth masks says enough
                 runs = [r for r in runs if r[0] != "nearest"]
             for method, widths in runs:
@@ -579,16 +588,27 @@ def main(argv=None) -> int:
                     shutil.rmtree(out)
                 cfg = MappingConfig(
                     method=method,
-                    width_method="photometric" if widths == "gauged" else widths,
+                    width_method="photometric" if widths in draws else widths,
                     **overrides,
                 )
-                gcsv = gauges_csv if widths == "gauged" else None
-                res = run_mapping(sparse, st / "no_cloud", ddir, out, elements_dir=cloud,
-                                  images_dir=up, config=cfg, gauges_csv=gcsv)  # fmt: skip
+                gcsv, gauged = draws.get(widths, (None, first_draw))
+                try:
+                    res = run_mapping(sparse, st / "no_cloud", ddir, out, elements_dir=cloud,
+                                      images_dir=up, config=cfg, gauges_csv=gcsv)  # fmt: skip
+                except MappingError as exc:
+                    if widths not in draws:
+                        raise
+                    # too few readings on mapped cracks: the stage stops, as it should
+                    rows.append({"date": up.name, "masks": masks, "method": method,
+                                 "widths": widths, "failed": str(exc)[:90]})  # fmt: skip
+                    print_table(rows[-1:])
+                    continue
                 figs, lens = score(res.defects, truth, scenes, gauged)
-                if widths == "gauged":
+                if widths in draws:
                     cal = res.summary["width_calibration"]
-                    figs.update(offset_mm=cal["offset_mm"], gauges_used=cal["used"],
+                    figs.update(cal_model=cal["model"], per_gsd_from=cal.get("per_gsd_source"),
+                                offset_mm=cal["offset_mm"],
+                                per_gsd=cal["per_gsd"], gauges_used=cal["used"],
                                 gauge_resid_mm=cal["residual_median_mm"])  # fmt: skip
                 lengths[(up.name, masks, method, widths)] = lens
                 s = res.summary
@@ -602,8 +622,11 @@ def main(argv=None) -> int:
                 print_table(rows[-1:])
     # Growth through the damage-cube stage itself: date 2's cubes matched to date 1's.
     for row in rows:
-        if row["date"] != ups[1].name:
+        if row["date"] != ups[1].name or "failed" in row:
             continue
+        first = work / "mapped" / ups[0].name / f"{row['masks']}-{row['method']}-{row['widths']}"
+        if not (first / "defects3d.parquet").is_file():
+            continue  # that set's first date did not map (see its row)
         row.update(_growth_figures(work, ups, row["masks"], row["method"], row["widths"]))
     print()
     gsd = 1000 * args.standoff / (args.width * 0.75)

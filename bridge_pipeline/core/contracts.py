@@ -13,5 +13,5 @@ DEFECTS3D_COLUMNS = (
     "box_u_x", "box_u_y", "box_u_z", "box_v_x", "box_v_y", "box_v_z",
     "box_extent_u_m", "box_extent_v_m", "length_m", "max_width_mm", "mean_width_mm",
     "area_m2", "polyline_local_m", "n_views", "length_views", "images", "best_image",
-    "best_image_defect_id", "gsd_mm", "score",
+    "best_image_defect_id", "gsd_mm", "width_gsd_mm", "score",
 )  # fmt: skip

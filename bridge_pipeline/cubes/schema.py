@@ -130,6 +130,7 @@ _DEFECTS3D_OPTIONAL = (
     "length_views",
     "best_image_defect_id",
     "gsd_mm",
+    "width_gsd_mm",
     "score",
 )
 DEFECTS3D_REQUIRED: tuple[str, ...] = tuple(

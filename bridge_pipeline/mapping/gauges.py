@@ -21,10 +21,17 @@ A reading is the crack's widest opening, as read for its condition state. The ma
 stage finds the crack each mark is on (:func:`widths_at_marks`), takes its photometric
 maximum width (``max_width_quantile`` of the running median along the crack, from its
 finest photos) and fits what the photos read beyond the opening: a margin in millimetres
-on the surface (the same at any distance), or a share of the pixel (blur, texture and the
-maximum of a noisy profile add to a reading in pixels), or, with eight readings or more
-on cracks photographed at GSDs 1.5x apart, both; the one that fits the readings best
-(:func:`fit_width_calibration`). Fewer than ``MIN_READINGS``
+on the surface (the same at any distance) plus a share of the pixel across the crack
+(blur, texture and the maximum of a noisy profile add to a reading in pixels).
+
+The share of the pixel is measured on the flight itself, without readings: one crack
+photographed from several distances (or angles) has one opening, so how its width grows
+from its finer to its coarser views is that share (:func:`view_slope`, the median over
+every pair of complete views of one crack whose resolutions differ by 1.25x or more).
+The readings then fix the margin (their median). Where the flight has too few such
+pairs, the margin alone, the share alone, or (with eight readings or more on cracks
+photographed at resolutions 1.5x apart) both fitted to the readings, whichever fits them
+best (:func:`fit_width_calibration`). Fewer than ``MIN_READINGS``
 readings on mapped cracks are refused. Every reading, the width and GSD the photos gave
 and the residual are
 written to ``mapping.json``.
@@ -42,18 +49,20 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.defects.stage import mask_name
-from bridge_pipeline.mapping.merge import crack_area_m2
+from bridge_pipeline.mapping.merge import crack_area_m2, width_resolution_mm
 
 __all__ = [
     "GAUGES_FILE",
     "GAUGE_COLUMNS",
     "MIN_READINGS",
     "GaugeError",
+    "ViewSlope",
     "WidthCalibration",
     "calibrate_defects",
     "fit_width_calibration",
     "read_crack_gauges",
     "reading_rows",
+    "view_slope",
     "width_gsd_mm",
     "widths_at_marks",
 ]
@@ -64,6 +73,11 @@ GAUGE_COLUMNS = ("image", "x_px", "y_px", "width_mm")
 MIN_READINGS = 3
 MIN_READINGS_FOR_SLOPE = 8
 MIN_GSD_SPREAD = 1.5
+# The flight's own estimate of the per-pixel part: pairs of complete views of one crack
+# whose resolutions across it differ by this factor or more, from this many cracks.
+VIEW_PAIR_RATIO = 1.25
+MIN_VIEW_PAIRS = 10
+MIN_VIEW_CRACKS = 3
 # A reading belongs to the crack whose skeleton passes within this many pixels of the
 # mark (a mark is placed by hand on a crack a few pixels wide).
 MAX_MARK_DISTANCE_PX = 6.0
@@ -123,6 +137,11 @@ class WidthCalibration:
     residual_max_mm: float
     model: str
     rows: tuple[dict[str, Any], ...]
+    # where ``per_gsd`` comes from: "views" (the flight's views, :func:`view_slope`),
+    # "readings", or "none" (the margin alone)
+    per_gsd_source: str = "readings"
+    view_pairs: int = 0
+    view_cracks: int = 0
 
     def excess_mm(self, gsd_mm: float) -> float:
         """What the photos read beyond the opening at this GSD (mm)."""
@@ -138,17 +157,64 @@ class WidthCalibration:
         return dataclasses.asdict(self)
 
 
+@dataclasses.dataclass(frozen=True)
+class ViewSlope:
+    """How much a crack's photometric maximum width grows per mm of resolution across it
+    (mm per mm), measured between the views of the same cracks."""
+
+    per_gsd: float
+    pairs: int
+    cracks: int
+
+
+def view_slope(defects: Sequence[Any]) -> ViewSlope | None:
+    """The per-pixel part of the photographed excess, from the flight's own views.
+
+    A crack has one opening, whichever photo shows it; what changes between a finer and a
+    coarser photo of it is what the photos add per pixel. For every crack, every pair of
+    its views that are not cut by the frame, have a width, and read it at resolutions
+    (:func:`~bridge_pipeline.mapping.merge.width_resolution_mm`) at least
+    ``VIEW_PAIR_RATIO`` apart gives a slope (width difference over resolution
+    difference); the median over all pairs is returned, clipped at 0. None with fewer than
+    ``MIN_VIEW_PAIRS`` pairs or ``MIN_VIEW_CRACKS`` cracks.
+    """
+    slopes: list[float] = []
+    cracks = 0
+    for d in defects:
+        if d.type != "crack":
+            continue
+        views = [o for o in d.observations if not o.truncated and math.isfinite(o.max_width_mm)]
+        x = np.array([width_resolution_mm(o) for o in views])
+        y = np.array([o.max_width_mm for o in views])
+        n_before = len(slopes)
+        for i in range(len(views)):
+            for j in range(i + 1, len(views)):
+                lo, hi = sorted((x[i], x[j]))
+                if lo > 0 and hi >= VIEW_PAIR_RATIO * lo:
+                    slopes.append(float((y[j] - y[i]) / (x[j] - x[i])))
+        cracks += int(len(slopes) > n_before)
+    if len(slopes) < MIN_VIEW_PAIRS or cracks < MIN_VIEW_CRACKS:
+        return None
+    return ViewSlope(max(float(np.median(slopes)), 0.0), len(slopes), cracks)
+
+
 def fit_width_calibration(
-    gauges: pd.DataFrame, photo_mm: dict[int, tuple[float, float]]
+    gauges: pd.DataFrame,
+    photo_mm: dict[int, tuple[float, float]],
+    slope: ViewSlope | None = None,
 ) -> WidthCalibration:
     """Fit the calibration to the readings the photos measured (``photo_mm``: reading ->
-    (photometric maximum width mm, GSD mm of the photos it came from)).
+    (photometric maximum width mm, resolution mm of the photos it came from)).
 
-    The excess (photographed - read) is modelled as a margin in mm (their median), as a
-    share of the pixel (the median of excess / GSD), or, with at least
-    ``MIN_READINGS_FOR_SLOPE`` readings whose GSDs span a factor of ``MIN_GSD_SPREAD``, as
-    both (Theil-Sen, kept only when both parts come out >= 0); the model with the
-    smallest median residual is used.
+    With ``slope`` (:func:`view_slope` of the flight's cracks) the excess (photographed -
+    read) is its share of the pixel plus a margin in mm, the median of what the readings
+    leave; with at least ``MIN_READINGS_FOR_SLOPE`` readings whose resolutions span a
+    factor of ``MIN_GSD_SPREAD``, a Theil-Sen fit of both parts to the readings (kept only
+    when both come out >= 0) replaces it if it leaves a smaller median residual.
+    Without ``slope``: a margin in mm (the readings' median), a share of the pixel (the
+    median of excess / resolution), or the Theil-Sen fit of both, whichever leaves the
+    smallest median residual. A handful of readings cannot tell the margin from the
+    share when they come from photos of similar resolution; the flight's views can.
 
     Raises
     ------
@@ -177,17 +243,25 @@ def fit_width_calibration(
         )
     d, g = np.asarray(diffs), np.asarray(gsds)
     # Physically admissible models of the excess, each fitted robustly; the one that
-    # leaves the smallest median residual is kept (the simpler one on a tie).
-    models = [
-        ("offset", float(np.median(d)), 0.0),
-        ("per_gsd x gsd", 0.0, float(np.median(d / g))),
-    ]
+    # leaves the smallest median residual is kept (the first, simpler one on a tie).
+    if slope is not None:
+        b = slope.per_gsd
+        models = [("offset + per_gsd x gsd (views)", float(np.median(d - b * g)), b)]
+    else:
+        models = [
+            ("offset", float(np.median(d)), 0.0),
+            ("per_gsd x gsd", 0.0, float(np.median(d / g))),
+        ]
     if len(d) >= MIN_READINGS_FOR_SLOPE and g.max() >= MIN_GSD_SPREAD * g.min():
-        slope, intercept, _, _ = theilslopes(d, g)
-        if slope >= 0.0 and intercept >= 0.0:
-            models.append(("offset + per_gsd x gsd", float(intercept), float(slope)))
+        slope_r, intercept, _, _ = theilslopes(d, g)
+        if slope_r >= 0.0 and intercept >= 0.0:
+            models.append(("offset + per_gsd x gsd", float(intercept), float(slope_r)))
     scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b in models]
-    model, offset, per_gsd = models[int(np.argmin(scores))]
+    best = int(np.argmin(scores))
+    model, offset, per_gsd = models[best]
+    source = "views" if slope is not None and best == 0 else "readings"
+    if model == "offset":
+        source = "none"
     res = d - (offset + per_gsd * g)
     used = iter(res)
     for row in rows:
@@ -202,6 +276,9 @@ def fit_width_calibration(
         residual_max_mm=float(np.abs(res).max()),
         model=model,
         rows=tuple(rows),
+        per_gsd_source=source,
+        view_pairs=slope.pairs if slope is not None else 0,
+        view_cracks=slope.cracks if slope is not None else 0,
     )
 
 
@@ -263,8 +340,10 @@ def widths_at_marks(
 
 
 def width_gsd_mm(defect: Any) -> float:
-    """The GSD (mm) of the photos a merged crack's widths come from: its finest view's."""
-    gsd = [o.gsd_mm for o in defect.observations if math.isfinite(o.max_width_mm)]
+    """The resolution (mm per pixel across the crack, on the surface) a merged crack's
+    widths were read at: its finest view's (:func:`~bridge_pipeline.mapping.merge.
+    width_resolution_mm`; on an oblique view coarser than the GSD)."""
+    gsd = [width_resolution_mm(o) for o in defect.observations if math.isfinite(o.max_width_mm)]
     return float(min(gsd)) if gsd else float("nan")
 
 

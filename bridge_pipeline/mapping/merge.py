@@ -123,17 +123,25 @@ def _median(values: Sequence[float]) -> float:
 
 
 # A width is read to about a pixel: the widths of a crack come from its finest views,
-# those within this factor of the finest view's GSD.
+# those within this factor of the finest view's resolution across the crack.
 WIDTH_GSD_RATIO = 1.25
 
 
+def width_resolution_mm(o: Observation) -> float:
+    """What one pixel of the view spans on the surface across the crack (mm): the
+    resolution its widths were read at. An oblique view reads coarser than its GSD
+    (depth x pixel pitch / focal length) says; without a crack direction, the GSD."""
+    return o.width_gsd_mm if math.isfinite(o.width_gsd_mm) else o.gsd_mm
+
+
 def _finest(views: Sequence[Observation]) -> list[Observation]:
-    """The views with a width whose GSD is within ``WIDTH_GSD_RATIO`` of the finest one."""
+    """The views with a width whose resolution across the crack is within
+    ``WIDTH_GSD_RATIO`` of the finest one's."""
     measured = [o for o in views if math.isfinite(o.max_width_mm)]
     if not measured:
         return list(views)
-    best = min(o.gsd_mm for o in measured)
-    return [o for o in measured if o.gsd_mm <= WIDTH_GSD_RATIO * best]
+    best = min(width_resolution_mm(o) for o in measured)
+    return [o for o in measured if width_resolution_mm(o) <= WIDTH_GSD_RATIO * best]
 
 
 # A photo shows the whole crack when its centre line comes within reach of all of the

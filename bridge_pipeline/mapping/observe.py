@@ -100,6 +100,9 @@ class Observation:
     gsd_mm: float
     truncated: bool
     plane_rms_mm: float
+    # cracks: what one pixel spans on the surface across the crack (median along it),
+    # the resolution its widths were read at; ``gsd_mm`` on an oblique view is finer
+    width_gsd_mm: float = math.nan
 
 
 def _across_directions(comp: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -168,6 +171,7 @@ def _measure(
     bx, by, bw, bh = row["bbox_x_px"], row["bbox_y_px"], row["bbox_w_px"], row["bbox_h_px"]
     truncated = bool(bx <= b or by <= b or bx + bw >= w - b or by + bh >= h - b)
     kind = row["type"]
+    width_gsd_mm = math.nan
     if kind == "crack":
         skel = prune_corners(skeletonize(comp))
         if not skel.any():
@@ -208,6 +212,9 @@ def _measure(
             )
         scale = across_scale(uv, n_img)
         widths_mm = 1000.0 * w_px * scale
+        finite_scale = scale[np.isfinite(scale)]
+        if len(finite_scale):
+            width_gsd_mm = 1000.0 * float(np.median(finite_scale))
         ok = np.isfinite(widths_mm)
         if ok.any():
             along = median_along(widths_mm[ok], (sy[ok], sx[ok]), half_px)
@@ -252,6 +259,7 @@ def _measure(
         gsd_mm=1000.0 * gsd_m,
         truncated=truncated,
         plane_rms_mm=1000.0 * plane_rms_m,
+        width_gsd_mm=width_gsd_mm,
     )
 
 

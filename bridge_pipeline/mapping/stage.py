@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +37,8 @@ from bridge_pipeline.mapping.gauges import (
     fit_width_calibration,
     read_crack_gauges,
     reading_rows,
+    view_slope,
+    width_gsd_mm,
     widths_at_marks,
 )
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
@@ -214,6 +217,7 @@ def defects3d_table(
                 "best_image": best.image,
                 "best_image_defect_id": best.defect_id,
                 "gsd_mm": best.gsd_mm,
+                "width_gsd_mm": width_gsd_mm(d) if d.type == "crack" else math.nan,
                 "score": max(o.score for o in d.observations),
             }
         )
@@ -259,6 +263,7 @@ def _observation_rows(defects: list[MappedDefect], table: pd.DataFrame) -> pd.Da
                     "gsd_mm": o.gsd_mm,
                     "truncated": o.truncated,
                     "plane_rms_mm": o.plane_rms_mm,
+                    "width_gsd_mm": o.width_gsd_mm,
                 }
             )
     return pd.DataFrame(rows)
@@ -317,7 +322,7 @@ def _site_readings(
             f"{GAUGES_FILE}: rerun flight_images, or map with mask widths"
         )
     try:
-        calibration = fit_width_calibration(gauges, photo_mm)
+        calibration = fit_width_calibration(gauges, photo_mm, view_slope(merged))
     except GaugeError as exc:
         raise MappingError(str(exc)) from exc
     return calibrate_defects(merged, calibration), {"applied": True, **calibration.to_dict()}

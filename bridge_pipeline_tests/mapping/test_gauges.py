@@ -210,3 +210,59 @@ def test_an_excess_in_pixels_is_chosen_when_it_fits_better():
     assert cal.model == "per_gsd x gsd" and cal.offset_mm == 0.0
     assert cal.per_gsd == pytest.approx(1.5)
     assert cal.apply(0.2 + 1.5 * 1.2, 1.2) == pytest.approx(0.2)
+
+
+def _crack_views(opening_mm, resolutions_mm, margin_mm, per_px, truncated=()):
+    from types import SimpleNamespace
+
+    views = [
+        SimpleNamespace(
+            truncated=i in truncated,
+            # a view cut by the frame reads some other part of the crack
+            max_width_mm=(0.1 if i in truncated else opening_mm + margin_mm + per_px * r),
+            gsd_mm=r,
+            width_gsd_mm=r,
+        )
+        for i, r in enumerate(resolutions_mm)
+    ]
+    return SimpleNamespace(type="crack", observations=views)
+
+
+def test_view_slope_is_what_a_crack_gains_per_pixel_between_its_views():
+    from bridge_pipeline.mapping.gauges import view_slope
+
+    cracks = [
+        _crack_views(0.3, (1.1, 1.2, 2.8), 0.6, 0.8),
+        _crack_views(1.5, (2.0, 3.0, 4.5), 0.6, 0.8, truncated=(2,)),
+        _crack_views(0.5, (1.5, 2.9), 0.6, 0.8),
+        _crack_views(2.0, (2.8, 3.0, 6.0, 6.1), 0.6, 0.8),
+        _crack_views(0.8, (1.0, 1.5, 2.3, 3.5), 0.6, 0.8),
+    ]
+    s = view_slope(cracks)
+    assert s is not None and s.per_gsd == pytest.approx(0.8)
+    assert s.cracks == 5 and s.pairs == 14  # the cut view and near-equal pairs left out
+    # two cracks seen from several distances are not enough to say
+    assert view_slope(cracks[:2]) is None
+
+
+def test_the_views_slope_lets_few_readings_at_one_resolution_calibrate_a_finer_photo():
+    from bridge_pipeline.mapping.gauges import ViewSlope
+
+    # photos read 0.6 mm + 0.8 px too wide; the five readings all come from photos at
+    # about 2.8 mm/px, and the cracks to calibrate were photographed at 1.1 mm/px
+    gsd = np.array([2.7, 2.8, 2.8, 2.9, 3.0])
+    opening = np.array([0.3, 0.5, 0.2, 1.0, 0.4])
+    photo = opening + 0.6 + 0.8 * gsd
+    gauges = pd.DataFrame(
+        {"reading": np.arange(1, 6), "image": "v", "x_px": 0.0, "y_px": 0.0,
+         "width_mm": opening}
+    )  # fmt: skip
+    marks = {i + 1: (photo[i], gsd[i]) for i in range(5)}
+    fine_true = 0.25
+    fine_photo = fine_true + 0.6 + 0.8 * 1.1
+    alone = fit_width_calibration(gauges, marks)
+    assert abs(alone.apply(fine_photo, 1.1) - fine_true) > 0.3  # margin or share: wrong
+    cal = fit_width_calibration(gauges, marks, ViewSlope(per_gsd=0.8, pairs=40, cracks=6))
+    assert cal.per_gsd_source == "views" and cal.view_pairs == 40
+    assert cal.per_gsd == pytest.approx(0.8) and cal.offset_mm == pytest.approx(0.6)
+    assert cal.apply(fine_photo, 1.1) == pytest.approx(fine_true)

@@ -281,6 +281,39 @@ def test_merged_widths_come_from_the_finest_views():
     assert merged[0].mean_width_mm == near.mean_width_mm
 
 
+def test_width_resolution_is_the_pixel_across_the_crack_on_the_surface():
+    # A vertical crack seen 50 deg off square, from the side: across the crack one pixel
+    # spans 1 / cos(50 deg) = 1.56 times what it spans square on, at the same GSD. The
+    # merged widths come from the view that reads the crack finest across it.
+    rng = np.random.default_rng(7)
+    xyz, lab = _wall(3.0, (-3, 3), (0, 3), 0.01, 0, rng=rng)
+    cloud = Cloud(xyz, lab)
+    p0, p1 = (0.0, 3.0, 1.2), (0.0, 3.0, 1.5)
+    a = math.radians(50.0)
+    views = {
+        "square": _view("square", (0, 0.5, 1.35), (0, 3, 1.35)),
+        "oblique": _view("oblique", (-2.5 * math.sin(a), 3 - 2.5 * math.cos(a), 1.35),
+                         (0, 3, 1.35)),
+    }  # fmt: skip
+    obs = {}
+    for name, view in views.items():
+        mask = _crack_mask(view, p0, p1, 0.004)
+        got, _ = observe_image(view, mask, _rows(mask, name), cloud, MappingConfig())
+        assert len(got) == 1 and not got[0].truncated
+        obs[name] = got[0]
+    sq, ob = obs["square"], obs["oblique"]
+    assert sq.gsd_mm == pytest.approx(ob.gsd_mm, rel=0.03)  # same distance
+    assert sq.width_gsd_mm == pytest.approx(sq.gsd_mm, rel=0.05)
+    assert 1.4 < ob.width_gsd_mm / ob.gsd_mm < 1.7, (ob.width_gsd_mm, ob.gsd_mm)
+    assert ob.max_width_mm != sq.max_width_mm
+    merged = merge_observations([ob, sq], MappingConfig())
+    assert len(merged) == 1
+    assert merged[0].max_width_mm == sq.max_width_mm
+    from bridge_pipeline.mapping.gauges import width_gsd_mm
+
+    assert width_gsd_mm(merged[0]) == pytest.approx(sq.width_gsd_mm)
+
+
 def test_width_options_are_validated():
     with pytest.raises(ValueError, match="max_width_quantile"):
         MappingConfig(max_width_quantile=0.2)
