@@ -495,6 +495,98 @@ def _timing(work: Path, ups) -> int:
     return 0
 
 
+def _visibility(work: Path, ups, every: int) -> int:
+    """Score the z-buffer's visibility against ray-cast truth (``--visibility``).
+
+    Per photo (every ``every``-th of each date) and z-buffer cell with a projected point:
+    the true depth of the cell centre's ray (cast against the true element meshes, the
+    surfaces the cloud is sampled on). A cell's nearest point is *visible* when its depth
+    is within the stage's depth tolerance of the true depth, *hidden* when it lies farther
+    than that behind the first surface. Printed: the share of hidden cells the buffer
+    keeps and the share of visible cells it drops, over all cells and over those within
+    3 cells of a silhouette (a jump in true depth beyond the tolerance), with both ways of
+    filling the near surface: reaching past its silhouettes (the default) or stopping at
+    its outermost points (``reach_past_silhouettes=False``).
+    """
+    import open3d as o3d
+
+    from bridge_pipeline.mapping import MappingConfig, views_from_reconstruction
+    from bridge_pipeline.mapping.project import front_buffer, point_spacing, project_cloud
+    from bridge_pipeline.mapping.stage import load_cloud
+    from bridge_pipeline.reconstruction import load_sparse_model
+
+    cfg = MappingConfig()
+    rows = []
+    for up in ups:
+        st = work / "stages" / up.name
+        cloud, _ = load_cloud(st / "no_cloud", st / "elements")
+        spacing = point_spacing(cloud.xyz)
+        scene = o3d.t.geometry.RaycastingScene()
+        for e in read_records(up / "_truth" / "elements.json"):
+            if not e.get("is_bridge"):
+                continue
+            scene.add_triangles(
+                o3d.core.Tensor(np.asarray(e["mesh"]["vertices_world_m"], np.float32)),
+                o3d.core.Tensor(np.asarray(e["mesh"]["triangles"], np.uint32)),
+            )
+        views = views_from_reconstruction(load_sparse_model(st / "truth_sparse").reconstruction)
+        for name in sorted(views)[::every]:
+            view = views[name]
+            idx, uv, dep = project_cloud(view, cloud.xyz, chunks=cloud.chunks)
+            if len(idx) == 0:
+                continue
+            raw = front_buffer(view, idx, uv, dep, occlusion_cells=1)  # no hidden test
+            c = raw.cell_px
+            gh, gw = raw.index.shape
+            yy, xx = np.mgrid[0:gh, 0:gw]
+            uvc = np.stack([(xx.ravel() + 0.5) * c, (yy.ravel() + 0.5) * c], axis=1)
+            uvc = np.minimum(uvc, [view.width - 0.5, view.height - 0.5])
+            rays_w = view.rays(uvc) @ view.rotation  # z = 1 in the camera: t is the depth
+            origin = np.repeat(view.centre_local[None], len(rays_w), axis=0)
+            hit = scene.cast_rays(o3d.core.Tensor(np.c_[origin, rays_w].astype(np.float32)))
+            t = hit["t_hit"].numpy().reshape(gh, gw)
+            tol = cfg.depth_tolerance_rel * t + cfg.depth_tolerance_m
+            has = (raw.index >= 0) & np.isfinite(t)
+            visible = has & (np.abs(raw.depth - t) <= tol)
+            hidden = has & (raw.depth > t + tol)
+            tt = np.where(np.isfinite(t), t, 1e6).astype(np.float32)
+            k3 = np.ones((3, 3), np.uint8)
+            jump = cv2.dilate(tt, k3) - cv2.erode(tt, k3) > 0.05 + 0.02 * tt
+            edge = cv2.dilate(jump.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+            row = {"hidden": int(hidden.sum()), "visible": int(visible.sum()),
+                   "visible_edge": int((visible & edge).sum()),
+                   "hidden_edge": int((hidden & edge).sum())}  # fmt: skip
+            for label, past in (("reach", True), ("stop", False)):
+                fb = front_buffer(view, idx, uv, dep, cell_px=c,
+                                  occlusion_cells=cfg.occlusion_cells,
+                                  depth_tolerance_rel=cfg.depth_tolerance_rel,
+                                  depth_tolerance_m=cfg.depth_tolerance_m,
+                                  point_spacing_m=spacing,
+                                  max_incidence_deg=cfg.max_incidence_deg,
+                                  reach_past_silhouettes=past)  # fmt: skip
+                kept = fb.index >= 0
+                row[f"{label}_kh"] = int((kept & hidden).sum())
+                row[f"{label}_dv"] = int((~kept & visible).sum())
+                row[f"{label}_kh_edge"] = int((kept & hidden & edge).sum())
+                row[f"{label}_dv_edge"] = int((~kept & visible & edge).sum())
+            rows.append(row)
+    tot = {k: sum(r[k] for r in rows) for k in rows[0]}
+
+    def pct(a: str, b: str) -> float:
+        return 100.0 * tot[a] / max(tot[b], 1)
+
+    table = [
+        {"fill": label, "photos": len(rows), "visible": tot["visible"], "hidden": tot["hidden"],
+         "kept_hidden_pct": pct(f"{label}_kh", "hidden"),
+         "dropped_visible_pct": pct(f"{label}_dv", "visible"),
+         "kept_hidden_at_silhouettes_pct": pct(f"{label}_kh_edge", "hidden_edge"),
+         "dropped_visible_at_silhouettes_pct": pct(f"{label}_dv_edge", "visible_edge")}
+        for label in ("reach", "stop")
+    ]  # fmt: skip
+    print_table(table)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "bench_mapping")
@@ -514,6 +606,11 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--timing", action="store_true",
         help="only time the stage (truth masks) with 1 and 2 worker processes",
+    )  # fmt: skip
+    ap.add_argument(
+        "--visibility", type=int, default=0, metavar="EVERY",
+        help="only score the z-buffer's visibility against ray-cast truth, on every "
+        "EVERY-th photo of each date",
     )  # fmt: skip
     ap.add_argument(
         "--gauge-seed", default="1",
@@ -544,6 +641,13 @@ def main(argv=None) -> int:
     print(f"... flight ready ({time.perf_counter() - t0:.0f} s)", flush=True)
     if args.timing:
         return _timing(work, ups)
+    if args.visibility:
+        for up in ups:  # the stages' true poses and labelled cloud, as the other rows use
+            st = work / "stages" / up.name
+            if not (st / "truth_sparse" / "georeference.json").is_file():
+                truth_sparse_stage(up, st / "truth_sparse")
+            truth_cloud(up, st / "elements", args.cloud_points)
+        return _visibility(work, ups, args.visibility)
     sets = ["truth"] + (["detector"] if args.detector else [])
     rows, lengths = [], {}
     for up in ups:

@@ -14,7 +14,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "MAPPING_METHODS", "MAPPING_PRESETS", "MappingConfig"]
 
 # Bump when a change of code (not of parameters) changes the mapped defects.
-CODE_VERSION = "mapping-8"
+CODE_VERSION = "mapping-9"
 
 MAPPING_METHODS = ("zbuffer", "nearest")
 
@@ -41,6 +41,11 @@ class MappingConfig(HashedConfig):
         (cells, odd); half of it is the farthest a point hides what lies behind it (each
         point hides out to 1.5 point spacings at its own depth, at least one cell, at
         most this; :func:`~bridge_pipeline.mapping.project.hidden_cells`).
+    reach_past_silhouettes : bool
+        Whether a near surface's points also hide what lies beside its outermost points,
+        out to their reach (True), or only fill the gaps between its points (False: the
+        z-buffer's depth is opened, not eroded, so a far surface stays visible right up
+        to a near one's silhouette).
     depth_tolerance_rel, depth_tolerance_m : float
         A point is hidden by a nearer one when it is deeper by more than ``rel * depth +
         m``.
@@ -94,6 +99,7 @@ class MappingConfig(HashedConfig):
     method: Literal["zbuffer", "nearest"] = "zbuffer"
     cell_px: int = 0
     occlusion_cells: int = 9
+    reach_past_silhouettes: bool = False
     depth_tolerance_rel: float = 0.02
     depth_tolerance_m: float = 0.03
     plane_margin_px: int = 32

@@ -335,6 +335,7 @@ def observe_image(
                 cloud.spacing_m if cloud.spacing_m is not None else point_spacing(cloud.xyz)
             ),
             max_incidence_deg=cfg.max_incidence_deg,
+            reach_past_silhouettes=cfg.reach_past_silhouettes,
         )
     elif len(idx):
         tree = cKDTree(uv)

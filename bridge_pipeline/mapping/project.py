@@ -255,6 +255,7 @@ def hidden_cells(
     depth_tolerance_rel: float = 0.02,
     depth_tolerance_m: float = 0.03,
     slope_per_cell: np.ndarray | float = 0.0,
+    reach_past_silhouettes: bool = False,
 ) -> np.ndarray:
     """Cells of a z-buffer whose nearest point lies behind a nearer surface (bool, same
     shape as ``depth``; ``inf`` = empty cell).
@@ -269,6 +270,13 @@ def hidden_cells(
        several cells apart, and it keeps a far surface visible up to a cell or two from
        a near one's silhouette, and a far surface seen obliquely from hiding itself
        (over a cell or two its depth changes less than the tolerance).
+       With ``reach_past_silhouettes=False`` (the stage's default) the reach fills only
+       the gaps *between* a near surface's points: the z-buffer's depth is opened (the
+       erosion followed by a dilation of the same size), so a far surface stays visible
+       right up to the outermost near points. Scored against ray-cast truth on 24 photos
+       of the mapping bench, this drops 0.5 % of the visible cells instead of 11.5 %
+       (2.2 % instead of 44 % within 3 cells of a silhouette) and keeps 0.36 % of the
+       hidden ones instead of 0.003 % (``bench/bench_mapping.py --visibility 4``).
     2. A hole in the near surface's cloud (plain concrete often has none) wider than its
        points reach: the surface of test 1 lies on *both* sides of the cell along one of
        four lines (across, down, the two diagonals). A far surface beside a near one's
@@ -296,7 +304,13 @@ def hidden_cells(
     for r in range(1, reach_max + 1):
         zr = np.where(reach >= r, zf, _FAR)
         kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
-        np.minimum(front, cv2.erode(zr, kernel, borderType=cv2.BORDER_REPLICATE), out=front)
+        filled = cv2.erode(zr, kernel, borderType=cv2.BORDER_REPLICATE)
+        if not reach_past_silhouettes:
+            # grey opening: the near surface fills the gaps between its points but stops
+            # at its outermost points (a cell beyond them has an r-square of cells the
+            # near points do not reach within r of it)
+            filled = cv2.dilate(filled, kernel, borderType=cv2.BORDER_REPLICATE)
+        np.minimum(front, filled, out=front)
     hidden = behind(front)
     padded = np.pad(front, reach_max, constant_values=_FAR)
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
@@ -321,6 +335,7 @@ def front_buffer(
     depth_tolerance_m: float = 0.03,
     point_spacing_m: float | None = None,
     max_incidence_deg: float | None = None,
+    reach_past_silhouettes: bool = False,
 ) -> FrontBuffer:
     """Z-buffer the projected points; drop cells whose nearest point lies behind a nearer
     surface (:func:`hidden_cells`).
@@ -356,6 +371,7 @@ def front_buffer(
         depth_tolerance_rel=depth_tolerance_rel,
         depth_tolerance_m=depth_tolerance_m,
         slope_per_cell=slope,
+        reach_past_silhouettes=reach_past_silhouettes,
     )
     win = winner.reshape(gh, gw)
     win[hidden] = -1

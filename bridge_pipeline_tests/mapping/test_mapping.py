@@ -249,8 +249,20 @@ def test_hidden_cells_fills_a_hole_but_not_a_silhouette_or_a_slope():
     # beyond the near points' reach (2 cells here), the near one too.
     z = far.copy()
     z[:, :20] = 3.0
-    h = hidden_cells(z, np.where(z < 5, 2, 1), occlusion_cells=9)
+    h = hidden_cells(z, np.where(z < 5, 2, 1), occlusion_cells=9, reach_past_silhouettes=True)
     assert h[:, 20:22].all() and not h[:, 22:].any() and not h[:, :20].any()
+    # Stopping at the near surface's outermost points (the stage's default), the far
+    # surface is visible right up to the silhouette...
+    assert not hidden_cells(z, np.where(z < 5, 2, 1), occlusion_cells=9).any()
+    # ...and the gaps between a near surface's points are still filled: near points on
+    # every other cell of a 3 m panel in front of the far wall hide the far points
+    # between them (but not beside the panel).
+    z = far.copy()
+    z[10:30:2, 10:30:2] = 3.0
+    h = hidden_cells(z, np.where(z < 5, 2, 1), occlusion_cells=9)
+    inner = np.zeros_like(h)
+    inner[10:29, 10:29] = True
+    assert h[inner & (z > 5)].all() and not h[~inner].any()
     # A hole of 6 x 6 cells in a near surface whose points reach 1 cell: the far points
     # seen through it are hidden (both sides of every one of them are near).
     z = np.full((40, 40), 3.0)
