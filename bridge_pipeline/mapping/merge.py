@@ -151,23 +151,26 @@ COMPLETE_SHARE = 0.9
 
 def _crack_length(
     obs: Sequence[Observation], union: float, centre: np.ndarray, reach_m: float
-) -> tuple[float, int]:
-    """A crack's length over its views.
+) -> tuple[float, int, np.ndarray | None]:
+    """A crack's length and centroid over its views.
 
     A photo that shows the whole crack measures it best (its pieces summed): the length is
-    the median over those photos. A photo shows the whole crack when it is not cut by the
+    the median over those photos, and the centroid the median (per coordinate) of their
+    length-weighted centroids. A photo shows the whole crack when it is not cut by the
     frame and its lifted centre line comes near every part of the union of the views
     (``centre``, cell means); a photo in which part of the crack is hidden (behind a
     girder, a pipe, in shadow) measures a part only and is left out. When no photo shows
     it all (a crack longer than the photos, or partly hidden in each), the length is that
-    of the union. Returns the length and how many photos showed the crack whole.
+    of the union and the centroid None (the caller takes the union's). Returns the
+    length, how many photos showed the crack whole, and their centroid.
     """
     per_image: dict[str, list[Observation]] = {}
     cut = {o.image for o in obs if o.truncated}
     for o in obs:
         if o.image not in cut:
             per_image.setdefault(o.image, []).append(o)
-    whole = []
+    whole: list[float] = []
+    centroids: list[np.ndarray] = []
     if len(centre) and math.isfinite(union):
         allowed = max(1.0 - COMPLETE_SHARE, 1.0 / len(centre))
         for views in per_image.values():
@@ -176,12 +179,15 @@ def _crack_length(
                 continue
             d, _ = cKDTree(pts).query(centre, k=1, distance_upper_bound=reach_m)
             if float(np.mean(~np.isfinite(d))) <= allowed:
-                whole.append(sum(o.length_m for o in views))
+                lengths = np.array([o.length_m for o in views])
+                cents = np.array([o.centroid for o in views])
+                whole.append(lengths.sum())
+                centroids.append((cents * lengths[:, None]).sum(axis=0) / lengths.sum())
     if whole:
-        return float(np.median(whole)), len(whole)
+        return float(np.median(whole)), len(whole), np.median(np.array(centroids), axis=0)
     if math.isfinite(union):
-        return float(union), 0
-    return max(o.length_m for o in obs), 0
+        return float(union), 0, None
+    return max(o.length_m for o in obs), 0, None
 
 
 def crack_area_m2(length_m: float, mean_width_mm: float) -> float:
@@ -216,11 +222,12 @@ def merge_observations(
         if kind == "crack":
             gsd_m = min(o.gsd_mm for o in obs) / 1000.0
             cell = max(cfg.merge_cell_mm / 1000.0, 4.0 * gsd_m)
-            union, skel_pts = crack_on_plane(samples, u, v, cell_m=cell)
-            length, whole_views = _crack_length(
+            union, skel_pts, union_centroid = crack_on_plane(samples, u, v, cell_m=cell)
+            length, whole_views, centroid = _crack_length(
                 obs, union, skel_pts, max(cfg.merge_distance_m, cell)
             )
-            centroid = skel_pts.mean(axis=0)
+            if centroid is None:
+                centroid = union_centroid
             polyline = order_points(skel_pts)
             fine = _finest(full)
             max_w = _median([o.max_width_mm for o in fine])

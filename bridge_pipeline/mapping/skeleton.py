@@ -105,15 +105,18 @@ KULPA_DIAGONAL = 1.343 / math.sqrt(2.0)
 
 def crack_on_plane(
     points: np.ndarray, u: np.ndarray, v: np.ndarray, *, cell_m: float
-) -> tuple[float, np.ndarray]:
-    """Length (m) and centre-line points (local) of a crack drawn by 3-D points.
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Length (m), centre-line points and centroid (local) of a crack drawn by 3-D points.
 
     The points (lifted skeleton pixels of one or several photos) are binned on the
     crack's plane (axes ``u``, ``v``) in cells of ``cell_m``; the mean of each cell lies
     on the centre line whatever the staircase of the pixel skeletons or the small offset
     between photos. The length is that of the minimum spanning tree over the cell means
     (neighbours within two cells), which follows branches and keeps real gaps open, plus
-    a quarter cell at each free end (a tip's cell mean sits inside the cell).
+    a quarter cell at each free end (a tip's cell mean sits inside the cell). The
+    centroid is the tree's, weighted by length (edge midpoints times edge lengths): the
+    cell means are not evenly spaced along a crack that runs across the grid (a cell it
+    clips at a corner adds a mean beside its neighbours'), so their plain mean is not.
     """
     from scipy.sparse.csgraph import minimum_spanning_tree
 
@@ -129,17 +132,20 @@ def crack_on_plane(
     sums = np.zeros((len(counts), 2))
     np.add.at(sums, inverse, st)
     means = sums / counts[:, None]
+    back = origin + np.outer(means[:, 0], u) + np.outer(means[:, 1], v)
     if len(means) == 1:
-        return float(cell_m), origin + means[:, :1] * u + means[:, 1:] * v
+        return float(cell_m), back, back[0]
     tree = cKDTree(means)
     graph = tree.sparse_distance_matrix(tree, 2.01 * cell_m, output_type="coo_matrix")
     mst = minimum_spanning_tree(graph.tocsr()).tocoo()
     length = float(mst.sum())
     deg = np.bincount(mst.row, minlength=len(means)) + np.bincount(mst.col, minlength=len(means))
+    centroid = back.mean(axis=0)
     if mst.nnz:
         length += 0.25 * cell_m * int((deg == 1).sum())
-    back = origin + np.outer(means[:, 0], u) + np.outer(means[:, 1], v)
-    return length, back
+        mids = 0.5 * (back[mst.row] + back[mst.col])
+        centroid = (mids * mst.data[:, None]).sum(axis=0) / mst.data.sum()
+    return length, back, centroid
 
 
 def order_points(xyz: np.ndarray, max_points: int = 200) -> np.ndarray:

@@ -326,6 +326,39 @@ def test_width_resolution_is_the_pixel_across_the_crack_on_the_surface():
     assert width_gsd_mm(merged[0]) == pytest.approx(sq.width_gsd_mm)
 
 
+def test_crack_centroid_is_the_length_weighted_centre_line_of_its_whole_views():
+    from bridge_pipeline.mapping.skeleton import crack_on_plane
+
+    # Two photos lift the same crack a few mm apart where one of them sees only a part
+    # of it: the cells along that part hold two means side by side, which pulls a
+    # plain mean of the cells towards it; the tree weighted by length much less.
+    u, v = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    a = math.radians(27.0)
+    d, n = math.cos(a) * u + math.sin(a) * v, -math.sin(a) * u + math.cos(a) * v
+    full = np.linspace(-0.4, 0.4, 4000)[:, None] * d
+    part = np.linspace(0.1, 0.4, 1500)[:, None] * d + 0.003 * n
+    length, cells, centroid = crack_on_plane(np.vstack([full, part]), u, v, cell_m=0.02)
+    assert abs(length - 0.8) < 0.03
+    assert np.linalg.norm(centroid) < 0.002, centroid
+    assert np.linalg.norm(cells.mean(axis=0)) > 0.005  # the plain mean of the cells
+    # Merged over photos: the median of the whole views' own centroids.
+    rng = np.random.default_rng(8)
+    xyz, lab = _wall(3.0, (-2, 2), (0, 3), 0.01, 0, rng=rng)
+    cloud = Cloud(xyz, lab)
+    p0, p1 = (-0.35, 3.0, 1.1), (0.35, 3.0, 1.55)
+    obs = []
+    for name, centre in (("a", (0, 1.0, 1.35)), ("b", (-0.8, 1.2, 1.3)), ("c", (0.7, 0.9, 1.4))):
+        view = _view(name, centre, (0, 3, 1.33))
+        mask = _crack_mask(view, p0, p1, 0.003)
+        got, _ = observe_image(view, mask, _rows(mask, name), cloud, MappingConfig())
+        assert len(got) == 1 and not got[0].truncated
+        obs += got
+    merged = merge_observations(obs, MappingConfig())
+    assert len(merged) == 1 and merged[0].length_views == 3
+    mid = (np.asarray(p0) + np.asarray(p1)) / 2
+    assert np.linalg.norm(merged[0].centroid - mid) < 0.003, merged[0].centroid - mid
+
+
 def test_width_options_are_validated():
     with pytest.raises(ValueError, match="max_width_quantile"):
         MappingConfig(max_width_quantile=0.2)
