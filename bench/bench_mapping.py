@@ -338,8 +338,8 @@ def score(
                 len_err.append(abs(L.sum() - t["length_m"]) / t["length_m"])
                 if t["visible_length_m"] > 0.05:
                     vis_err.append(abs(L.sum() - t["visible_length_m"]) / t["visible_length_m"])
-                if t["defect_id"] not in gauged:
-                    dw = float(rows["max_width_mm"].max()) - t["max_width_mm"]
+                dw = float(rows["max_width_mm"].max()) - t["max_width_mm"]
+                if t["defect_id"] not in gauged and math.isfinite(dw):  # NaN: no width read
                     w_err.append(abs(dw))
                     if float(rows["gsd_mm"].min()) <= FINE_GSD_MM:
                         w_fine.append(dw)
