@@ -28,7 +28,9 @@ The share of the pixel is measured on the flight itself, without readings: one c
 photographed from several distances (or angles) has one opening, so how its width grows
 from its finer to its coarser views is that share (:func:`view_slope`, the median over
 every pair of complete views of one crack whose resolutions differ by 1.25x or more).
-The readings then fix the margin (their median). Where the flight has too few such
+The readings then fix the margin (their median weighted by 1 / resolution^2: what one
+crack reads beyond another scatters by a share of the pixel, so a reading from a photo
+twice as coarse says a quarter as much). Where the flight has too few such
 pairs, the margin alone, the share alone, or (with eight readings or more on cracks
 photographed at resolutions 1.5x apart) both fitted to the readings, whichever fits them
 best (:func:`fit_width_calibration`). Fewer than ``MIN_READINGS``
@@ -198,6 +200,14 @@ def view_slope(defects: Sequence[Any]) -> ViewSlope | None:
     return ViewSlope(max(float(np.median(slopes)), 0.0), len(slopes), cracks)
 
 
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    """The value below and above which half the weight lies (the lower one on a tie)."""
+    order = np.argsort(values)
+    v, w = np.asarray(values, float)[order], np.asarray(weights, float)[order]
+    cum = np.cumsum(w)
+    return float(v[int(np.searchsorted(cum, 0.5 * cum[-1]))])
+
+
 def fit_width_calibration(
     gauges: pd.DataFrame,
     photo_mm: dict[int, tuple[float, float]],
@@ -208,8 +218,9 @@ def fit_width_calibration(
 
     With ``slope`` (:func:`view_slope` of the flight's cracks) the excess (photographed -
     read) is its share of the pixel plus a margin in mm, the median of what the readings
-    leave; with at least ``MIN_READINGS_FOR_SLOPE`` readings whose resolutions span a
-    factor of ``MIN_GSD_SPREAD``, a Theil-Sen fit of both parts to the readings (kept only
+    leave, weighted by the inverse of each reading's variance (1 / resolution^2); with
+    at least ``MIN_READINGS_FOR_SLOPE`` readings whose resolutions span a factor of
+    ``MIN_GSD_SPREAD``, a Theil-Sen fit of both parts to the readings (kept only
     when both come out >= 0) replaces it if it leaves a smaller median residual.
     Without ``slope``: a margin in mm (the readings' median), a share of the pixel (the
     median of excess / resolution), or the Theil-Sen fit of both, whichever leaves the
@@ -246,7 +257,11 @@ def fit_width_calibration(
     # leaves the smallest median residual is kept (the first, simpler one on a tie).
     if slope is not None:
         b = slope.per_gsd
-        models = [("offset + per_gsd x gsd (views)", float(np.median(d - b * g)), b)]
+        # each reading's margin, weighted by the inverse of its variance: what one crack
+        # reads beyond another scatters by a share of the pixel, so a reading from a
+        # photo twice as coarse says a quarter as much
+        margin = _weighted_median(d - b * g, 1.0 / np.maximum(g, 1e-6) ** 2)
+        models = [("offset + per_gsd x gsd (views)", margin, b)]
     else:
         models = [
             ("offset", float(np.median(d)), 0.0),
@@ -343,7 +358,9 @@ def width_gsd_mm(defect: Any) -> float:
     """The resolution (mm per pixel across the crack, on the surface) a merged crack's
     widths were read at: its finest view's (:func:`~bridge_pipeline.mapping.merge.
     width_resolution_mm`; on an oblique view coarser than the GSD)."""
-    gsd = [width_resolution_mm(o) for o in defect.observations if math.isfinite(o.max_width_mm)]
+    # the views the merged widths come from: those not cut by the frame, if any
+    views = [o for o in defect.observations if not o.truncated] or defect.observations
+    gsd = [width_resolution_mm(o) for o in views if math.isfinite(o.max_width_mm)]
     return float(min(gsd)) if gsd else float("nan")
 
 

@@ -266,3 +266,24 @@ def test_the_views_slope_lets_few_readings_at_one_resolution_calibrate_a_finer_p
     assert cal.per_gsd_source == "views" and cal.view_pairs == 40
     assert cal.per_gsd == pytest.approx(0.8) and cal.offset_mm == pytest.approx(0.6)
     assert cal.apply(fine_photo, 1.1) == pytest.approx(fine_true)
+
+
+def test_readings_from_finer_photos_weigh_more_in_the_margin():
+    from bridge_pipeline.mapping.gauges import ViewSlope
+
+    # One reading from a 1.2 mm/px photo, four from photos near 2.9 mm/px whose excess
+    # scatters by a share of their coarser pixel: the margin follows the fine reading
+    # (weights 1 / resolution^2), not the median of the five.
+    gsd = np.array([1.2, 2.8, 2.9, 3.0, 2.85])
+    opening = np.array([0.4, 0.3, 0.5, 1.0, 0.6])
+    noise = np.array([0.05, -0.6, -0.5, 0.9, -0.4])
+    photo = opening + 0.6 + 0.8 * gsd + noise
+    gauges = pd.DataFrame(
+        {"reading": np.arange(1, 6), "image": "v", "x_px": 0.0, "y_px": 0.0,
+         "width_mm": opening}
+    )  # fmt: skip
+    cal = fit_width_calibration(
+        gauges, {i + 1: (photo[i], gsd[i]) for i in range(5)}, ViewSlope(0.8, 40, 6)
+    )
+    assert cal.offset_mm == pytest.approx(0.65)
+    assert float(np.median(photo - opening - 0.8 * gsd)) == pytest.approx(0.2)  # unweighted
