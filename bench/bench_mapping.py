@@ -495,6 +495,16 @@ def _timing(work: Path, ups) -> int:
     return 0
 
 
+def _truth_inputs(work: Path, up: Path, cloud_points: int) -> tuple[Path, Path, Path]:
+    """The stage folder of a date, with the true poses as a sparse stage and the labelled
+    cloud sampled on the true surfaces (made once): ``(stage, sparse, elements)``."""
+    st = work / "stages" / up.name
+    sparse = st / "truth_sparse"
+    if not (sparse / "georeference.json").is_file():
+        truth_sparse_stage(up, sparse)
+    return st, sparse, truth_cloud(up, st / "elements", cloud_points)
+
+
 def _visibility(work: Path, ups, every: int) -> int:
     """Score the z-buffer's visibility against ray-cast truth (``--visibility``).
 
@@ -505,8 +515,9 @@ def _visibility(work: Path, ups, every: int) -> int:
     than that behind the first surface. Printed: the share of hidden cells the buffer
     keeps and the share of visible cells it drops, over all cells and over those within
     3 cells of a silhouette (a jump in true depth beyond the tolerance), with both ways of
-    filling the near surface: reaching past its silhouettes (the default) or stopping at
-    its outermost points (``reach_past_silhouettes=False``).
+    filling the near surface: reaching past its silhouettes
+    (``reach_past_silhouettes=True``, the earlier default) or stopping at its outermost
+    points (the default).
     """
     import open3d as o3d
 
@@ -547,8 +558,9 @@ def _visibility(work: Path, ups, every: int) -> int:
             t = hit["t_hit"].numpy().reshape(gh, gw)
             tol = cfg.depth_tolerance_rel * t + cfg.depth_tolerance_m
             has = (raw.index >= 0) & np.isfinite(t)
-            visible = has & (np.abs(raw.depth - t) <= tol)
-            hidden = has & (raw.depth > t + tol)
+            with np.errstate(invalid="ignore"):  # empty cells and rays that hit nothing
+                visible = has & (np.abs(raw.depth - t) <= tol)
+                hidden = has & (raw.depth > t + tol)
             tt = np.where(np.isfinite(t), t, 1e6).astype(np.float32)
             k3 = np.ones((3, 3), np.uint8)
             jump = cv2.dilate(tt, k3) - cv2.erode(tt, k3) > 0.05 + 0.02 * tt
@@ -643,19 +655,12 @@ def main(argv=None) -> int:
         return _timing(work, ups)
     if args.visibility:
         for up in ups:  # the stages' true poses and labelled cloud, as the other rows use
-            st = work / "stages" / up.name
-            if not (st / "truth_sparse" / "georeference.json").is_file():
-                truth_sparse_stage(up, st / "truth_sparse")
-            truth_cloud(up, st / "elements", args.cloud_points)
+            _truth_inputs(work, up, args.cloud_points)
         return _visibility(work, ups, args.visibility)
     sets = ["truth"] + (["detector"] if args.detector else [])
     rows, lengths = [], {}
     for up in ups:
-        st = work / "stages" / up.name
-        sparse = st / "truth_sparse"
-        if not (sparse / "georeference.json").is_file():
-            truth_sparse_stage(up, sparse)
-        cloud = truth_cloud(up, st / "elements", args.cloud_points)
+        st, sparse, cloud = _truth_inputs(work, up, args.cloud_points)
         truth = _truth_table(up)
         scenes = _element_surfaces(up)
         for masks in sets:

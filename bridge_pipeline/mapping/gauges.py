@@ -253,30 +253,27 @@ def fit_width_calibration(
             "widths (preset default)"
         )
     d, g = np.asarray(diffs), np.asarray(gsds)
-    # Physically admissible models of the excess, each fitted robustly; the one that
-    # leaves the smallest median residual is kept (the first, simpler one on a tie).
+    # Physically admissible models of the excess, each fitted robustly, with where their
+    # share of the pixel comes from; the one that leaves the smallest median residual is
+    # kept (the first, simpler one on a tie).
     if slope is not None:
         b = slope.per_gsd
         # each reading's margin, weighted by the inverse of its variance: what one crack
         # reads beyond another scatters by a share of the pixel, so a reading from a
         # photo twice as coarse says a quarter as much
         margin = _weighted_median(d - b * g, 1.0 / np.maximum(g, 1e-6) ** 2)
-        models = [("offset + per_gsd x gsd (views)", margin, b)]
+        models = [("offset + per_gsd x gsd (views)", margin, b, "views")]
     else:
         models = [
-            ("offset", float(np.median(d)), 0.0),
-            ("per_gsd x gsd", 0.0, float(np.median(d / g))),
+            ("offset", float(np.median(d)), 0.0, "none"),
+            ("per_gsd x gsd", 0.0, float(np.median(d / g)), "readings"),
         ]
     if len(d) >= MIN_READINGS_FOR_SLOPE and g.max() >= MIN_GSD_SPREAD * g.min():
         slope_r, intercept, _, _ = theilslopes(d, g)
         if slope_r >= 0.0 and intercept >= 0.0:
-            models.append(("offset + per_gsd x gsd", float(intercept), float(slope_r)))
-    scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b in models]
-    best = int(np.argmin(scores))
-    model, offset, per_gsd = models[best]
-    source = "views" if slope is not None and best == 0 else "readings"
-    if model == "offset":
-        source = "none"
+            models.append(("offset + per_gsd x gsd", float(intercept), float(slope_r), "readings"))
+    scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b, _ in models]
+    model, offset, per_gsd, source = models[int(np.argmin(scores))]
     res = d - (offset + per_gsd * g)
     used = iter(res)
     for row in rows:
@@ -356,12 +353,9 @@ def widths_at_marks(
 
 def width_gsd_mm(defect: Any) -> float:
     """The resolution (mm per pixel across the crack, on the surface) a merged crack's
-    widths were read at: its finest view's (:func:`~bridge_pipeline.mapping.merge.
-    width_resolution_mm`; on an oblique view coarser than the GSD)."""
-    # the views the merged widths come from: those not cut by the frame, if any
-    views = [o for o in defect.observations if not o.truncated] or defect.observations
-    gsd = [width_resolution_mm(o) for o in views if math.isfinite(o.max_width_mm)]
-    return float(min(gsd)) if gsd else float("nan")
+    widths were read at (``MappedDefect.width_gsd_mm``, set by the merge from the views
+    the widths come from; on an oblique view coarser than the GSD)."""
+    return float(defect.width_gsd_mm)
 
 
 def calibrate_defects(defects: Sequence[Any], cal: WidthCalibration) -> list[Any]:

@@ -47,6 +47,9 @@ class MappedDefect:
     observations: list[Observation]
     # cracks: the photos whose median is the length (0: the union of the views)
     length_views: int = 0
+    # cracks: the resolution across the crack its widths were read at (the finest of the
+    # views they come from, :func:`width_resolution_mm`); NaN without a width
+    width_gsd_mm: float = math.nan
 
     @property
     def best(self) -> Observation:
@@ -149,7 +152,7 @@ def _finest(views: Sequence[Observation]) -> list[Observation]:
 COMPLETE_SHARE = 0.9
 
 
-def _crack_length(
+def _crack_length_centroid(
     obs: Sequence[Observation], union: float, centre: np.ndarray, reach_m: float
 ) -> tuple[float, int, np.ndarray | None]:
     """A crack's length and centroid over its views.
@@ -223,7 +226,7 @@ def merge_observations(
             gsd_m = min(o.gsd_mm for o in obs) / 1000.0
             cell = max(cfg.merge_cell_mm / 1000.0, 4.0 * gsd_m)
             union, skel_pts, union_centroid = crack_on_plane(samples, u, v, cell_m=cell)
-            length, whole_views, centroid = _crack_length(
+            length, whole_views, centroid = _crack_length_centroid(
                 obs, union, skel_pts, max(cfg.merge_distance_m, cell)
             )
             if centroid is None:
@@ -232,10 +235,13 @@ def merge_observations(
             fine = _finest(full)
             max_w = _median([o.max_width_mm for o in fine])
             mean_w = _median([o.mean_width_mm for o in fine])
+            read = [width_resolution_mm(o) for o in fine if math.isfinite(o.max_width_mm)]
+            width_gsd = min(read) if read else math.nan
             area = crack_area_m2(length, mean_w)
             extent_pts = skel_pts
         else:
             whole_views = 0
+            width_gsd = math.nan
             centroid = np.median(np.array([o.centroid for o in full]), axis=0)
             best = min(full, key=lambda o: o.gsd_mm)
             polyline = best.outline if len(best.outline) else best.samples
@@ -269,6 +275,7 @@ def merge_observations(
                 box_centre=np.asarray(centre, float),
                 observations=obs,
                 length_views=whole_views,
+                width_gsd_mm=width_gsd,
             )
         )
     out.sort(key=lambda d: (d.element_index, tuple(np.round(d.centroid, 3))))

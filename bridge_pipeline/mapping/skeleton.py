@@ -140,12 +140,11 @@ def crack_on_plane(
     mst = minimum_spanning_tree(graph.tocsr()).tocoo()
     length = float(mst.sum())
     deg = np.bincount(mst.row, minlength=len(means)) + np.bincount(mst.col, minlength=len(means))
-    centroid = back.mean(axis=0)
-    if mst.nnz:
-        length += 0.25 * cell_m * int((deg == 1).sum())
-        mids = 0.5 * (back[mst.row] + back[mst.col])
-        centroid = (mids * mst.data[:, None]).sum(axis=0) / mst.data.sum()
-    return length, back, centroid
+    if not mst.nnz:  # no two cells near each other: no tree to weigh
+        return length, back, back.mean(axis=0)
+    length += 0.25 * cell_m * int((deg == 1).sum())
+    mids = 0.5 * (back[mst.row] + back[mst.col])
+    return length, back, (mids * mst.data[:, None]).sum(axis=0) / mst.data.sum()
 
 
 def order_points(xyz: np.ndarray, max_points: int = 200) -> np.ndarray:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,7 +37,6 @@ from bridge_pipeline.mapping.gauges import (
     read_crack_gauges,
     reading_rows,
     view_slope,
-    width_gsd_mm,
     widths_at_marks,
 )
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
@@ -217,7 +215,7 @@ def defects3d_table(
                 "best_image": best.image,
                 "best_image_defect_id": best.defect_id,
                 "gsd_mm": best.gsd_mm,
-                "width_gsd_mm": width_gsd_mm(d) if d.type == "crack" else math.nan,
+                "width_gsd_mm": d.width_gsd_mm,
                 "score": max(o.score for o in d.observations),
             }
         )
