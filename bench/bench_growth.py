@@ -22,6 +22,10 @@ Figures (pooled over the aligned pairs):
 - ``det_recall``: the same recall for the current defect mask (the ceiling the detector
   sets), ``coverage``: grown length inside the compared region over grown length in the
   paired photos.
+- ``recall_by_width``, ``det_recall_by_width``: ``recall`` and ``det_recall`` by the
+  grown part's opening (the truth width at the current date, mm) in the bands of
+  :data:`WIDTH_BANDS_MM` (< 0.2, 0.2-0.3, 0.3-0.5, 0.5-1, >= 1 mm), ``/``-separated;
+  ``grown_px_by_width`` how many grown pixels (inside the compared region) each band has.
 
 The true-pose rows write the synthetic truth cameras (and labelled surface points as
 sparse points) as sparse stage folders, the previous one with a shifted local origin;
@@ -50,11 +54,13 @@ from growth_truth import (  # noqa: E402
     densify,
     grown_polylines_world,
     read_records,
-    truth_growth_image,
+    truth_growth_widths,
     truth_sparse_stage,
 )
 
 DATES = ("2025-09-16", "2026-09-15")
+# openings (mm) by which recall is broken down: [lo, hi)
+WIDTH_BANDS_MM = ((0.0, 0.2), (0.2, 0.3), (0.3, 0.5), (0.5, 1.0), (1.0, float("inf")))
 
 
 def _cams(upload: Path) -> dict:
@@ -66,7 +72,7 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
     pairs = pq.read_table(out_dir / "pairs.parquet").to_pylist()
     d_prev = read_records(prev_up / "_truth" / "defects.json")
     d_cur = read_records(cur_up / "_truth" / "defects.json")
-    grown = grown_polylines_world(d_prev, d_cur)
+    grown = grown_polylines_world(d_prev, d_cur, with_widths=True)
     mvals = {d["defect_id"]: d["mask_value"] for d in d_cur}
     proj_cur, proj_prev = camera_projector(cur_up), camera_projector(prev_up)
     cracks = [densify(np.asarray(p, float), 0.01) for d in d_cur if d["kind"] == "crack"
@@ -74,6 +80,8 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
     crack_xyz = np.concatenate(cracks) if cracks else np.zeros((0, 3))
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tol + 1, 2 * tol + 1))
     tot = {"gt": 0, "hit": 0, "det_hit": 0, "gt_paired": 0, "skel": 0, "false": 0}
+    nb = len(WIDTH_BANDS_MM)
+    band_gt, band_hit, band_det = np.zeros(nb, int), np.zeros(nb, int), np.zeros(nb, int)
     errs, resid = [], []
     from bridge_pipeline.defects.measure import skeletonize
 
@@ -83,7 +91,8 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
         name = row["current_image"]
         stem = Path(name).stem
         tmask = cv2.imread(str(cur_up / "_truth" / "masks" / f"{stem}.png"), cv2.IMREAD_UNCHANGED)
-        gt = truth_growth_image(grown, mvals, proj_cur[name], tmask, tmask.shape)
+        gt_w = truth_growth_widths(grown, mvals, proj_cur[name], tmask, tmask.shape)
+        gt = gt_w > 0
         tot["gt_paired"] += int(gt.sum())
         if row["status"] != "aligned":
             continue
@@ -93,8 +102,15 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
         cur_def = cv2.imread(str(cur_defects / "masks" / f"{stem}.png"), 0) > 0
         gt_in = gt & comp
         tot["gt"] += int(gt_in.sum())
-        tot["hit"] += int((gt_in & (cv2.dilate(det.view(np.uint8), k) > 0)).sum())
-        tot["det_hit"] += int((gt_in & (cv2.dilate(cur_def.view(np.uint8), k) > 0)).sum())
+        hit = gt_in & (cv2.dilate(det.view(np.uint8), k) > 0)
+        det_hit = gt_in & (cv2.dilate(cur_def.view(np.uint8), k) > 0)
+        tot["hit"] += int(hit.sum())
+        tot["det_hit"] += int(det_hit.sum())
+        for b, (lo, hi) in enumerate(WIDTH_BANDS_MM):
+            band = (gt_w >= lo) & (gt_w < hi)
+            band_gt[b] += int((gt_in & band).sum())
+            band_hit[b] += int((hit & band).sum())
+            band_det[b] += int((det_hit & band).sum())
         skel = skeletonize(det).astype(bool) if det.any() else det
         near_gt = cv2.dilate(gt.view(np.uint8), k) > 0
         tot["skel"] += int(skel.sum())
@@ -132,6 +148,10 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
                     errs.append(np.linalg.norm(h[:, :2] / h[:, 2:] - dst[sel], axis=1))
     n_al = sum(r["status"] == "aligned" for r in pairs)
     e = np.concatenate(errs) if errs else np.zeros(0)
+
+    def by_band(hits: np.ndarray) -> str:
+        return "/".join(f"{h / g:.2f}" if g else "-" for h, g in zip(hits, band_gt, strict=True))
+
     return {
         "paired": sum(r["previous_image"] is not None for r in pairs),
         "aligned": n_al,
@@ -143,6 +163,9 @@ def score_run(out_dir: Path, prev_up: Path, cur_up: Path, cur_defects: Path, tol
         "recall": tot["hit"] / max(tot["gt"], 1),
         "false": tot["false"] / max(tot["skel"], 1),
         "det_recall": tot["det_hit"] / max(tot["gt"], 1),
+        "grown_px_by_width": "/".join(str(int(g)) for g in band_gt),
+        "recall_by_width": by_band(band_hit),
+        "det_recall_by_width": by_band(band_det),
         "grown_len_px": tot["skel"],
     }
 

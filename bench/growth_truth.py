@@ -80,39 +80,43 @@ def _find_run(later: np.ndarray, earlier: np.ndarray) -> tuple[int, int] | None:
     return None
 
 
-def grown_polylines_world(previous_defects: list[dict], current_defects: list[dict]) -> dict:
+def grown_polylines_world(
+    previous_defects: list[dict], current_defects: list[dict], *, with_widths: bool = False
+) -> dict:
     """``{defect_id: [polyline (n, 3)]}``: crack parts present now and not before.
 
     Tips added to a crack (the earlier polyline is an exact run of the later one) and
     every polyline of a new crack. Area defects (spalls, pattern cracking) are left out:
-    the floors are on crack length.
+    the floors are on crack length. With ``with_widths`` each part is a pair
+    ``(polyline (n, 3), widths_mm (n,))``, the current date's opening at each vertex.
     """
     prev = {d["defect_id"]: d for d in previous_defects}
-    out: dict[str, list[np.ndarray]] = {}
+    out: dict[str, list] = {}
     for d in current_defects:
         if d["kind"] != "crack":
             continue
         lines = [np.asarray(p, float) for p in d["polylines_world_m"]]
+        widths = [np.asarray(w, float) for w in d["widths_mm"]]
         if d["defect_id"] not in prev:
-            out[d["defect_id"]] = lines
-            continue
-        before = [np.asarray(p, float) for p in prev[d["defect_id"]]["polylines_world_m"]]
-        grown = []
-        for k, line in enumerate(lines):
-            if k >= len(before):
-                grown.append(line)
-                continue
-            run = _find_run(line, before[k])
-            if run is None:
-                continue
-            i, j = run
-            if i > 0:
-                grown.append(line[: i + 1])
-            if j < len(line):
-                grown.append(line[j - 1 :])
-        grown = [g for g in grown if len(g) >= 2]
+            grown = list(zip(lines, widths, strict=True))
+        else:
+            before = [np.asarray(p, float) for p in prev[d["defect_id"]]["polylines_world_m"]]
+            grown = []
+            for k, (line, w) in enumerate(zip(lines, widths, strict=True)):
+                if k >= len(before):
+                    grown.append((line, w))
+                    continue
+                run = _find_run(line, before[k])
+                if run is None:
+                    continue
+                i, j = run
+                if i > 0:
+                    grown.append((line[: i + 1], w[: i + 1]))
+                if j < len(line):
+                    grown.append((line[j - 1 :], w[j - 1 :]))
+        grown = [g for g in grown if len(g[0]) >= 2]
         if grown:
-            out[d["defect_id"]] = grown
+            out[d["defect_id"]] = grown if with_widths else [g[0] for g in grown]
     return out
 
 
@@ -141,13 +145,51 @@ def camera_projector(upload: Path):
     return out
 
 
-def densify(line: np.ndarray, step_m: float = 0.002) -> np.ndarray:
+def densify(line: np.ndarray, step_m: float = 0.002, values: np.ndarray | None = None):
+    """Points every ``step_m`` along ``line``; with ``values`` (one per vertex) also those
+    values interpolated linearly, as ``(points, values)``."""
     seg = np.diff(line, axis=0)
     out = [line[:1]]
-    for a, s in zip(line[:-1], seg, strict=True):
+    vals = [] if values is None else [np.asarray(values[:1], float)]
+    for k, (a, s) in enumerate(zip(line[:-1], seg, strict=True)):
         n = max(1, int(np.ceil(np.linalg.norm(s) / step_m)))
-        out.append(a + s * (np.arange(1, n + 1)[:, None] / n))
-    return np.concatenate(out)
+        t = np.arange(1, n + 1) / n
+        out.append(a + s * t[:, None])
+        if values is not None:
+            vals.append(values[k] + (values[k + 1] - values[k]) * t)
+    pts = np.concatenate(out)
+    return pts if values is None else (pts, np.concatenate(vals))
+
+
+def truth_growth_widths(
+    grown: dict,
+    mask_values: dict[str, int],
+    project,
+    truth_mask: np.ndarray,
+    shape: tuple[int, int],
+) -> np.ndarray:
+    """A thin (1 px) raster of the grown crack parts visible in one photo, each pixel the
+    crack's opening there (mm, float32; 0 = no grown part).
+
+    ``grown`` comes from :func:`grown_polylines_world` with ``with_widths=True``. A sample
+    counts as visible when the truth mask holds its defect at or next to the pixel.
+    """
+    out = np.zeros(shape, np.float32)
+    h, w = shape
+    near = cv2.dilate(truth_mask.astype(np.uint16), np.ones((5, 5), np.uint8))
+    for did, parts in grown.items():
+        mv = mask_values[did]
+        for line, widths in parts:
+            xyz, wmm = densify(line, values=widths)
+            uv, inside = project(xyz)
+            if not inside.any():
+                continue
+            px = np.floor(uv[inside]).astype(int)
+            wmm = wmm[inside]
+            vis = near[px[:, 1].clip(0, h - 1), px[:, 0].clip(0, w - 1)] == mv
+            r, c = px[vis, 1], px[vis, 0]
+            np.maximum.at(out, (r, c), np.maximum(wmm[vis], 1e-3).astype(np.float32))
+    return out
 
 
 def truth_growth_image(
@@ -157,18 +199,12 @@ def truth_growth_image(
     truth_mask: np.ndarray,
     shape: tuple[int, int],
 ) -> np.ndarray:
-    """A thin (1 px) raster of the grown crack parts visible in one photo (bool)."""
-    out = np.zeros(shape, np.uint8)
-    h, w = shape
-    near = cv2.dilate(truth_mask.astype(np.uint16), np.ones((5, 5), np.uint8))
-    for did, lines in grown.items():
-        mv = mask_values[did]
-        for line in lines:
-            uv, inside = project(densify(line))
-            if not inside.any():
-                continue
-            px = np.floor(uv[inside]).astype(int)
-            # visible: the truth mask holds this defect at (or next to) the pixel
-            vis = near[px[:, 1].clip(0, h - 1), px[:, 0].clip(0, w - 1)] == mv
-            out[px[vis, 1], px[vis, 0]] = 1
-    return out > 0
+    """A thin (1 px) raster of the grown crack parts visible in one photo (bool).
+
+    ``grown`` as :func:`grown_polylines_world` gives it, with or without widths.
+    """
+    parts = {
+        did: [p if isinstance(p, tuple) else (p, np.zeros(len(p))) for p in lines]
+        for did, lines in grown.items()
+    }
+    return truth_growth_widths(parts, mask_values, project, truth_mask, shape) > 0
