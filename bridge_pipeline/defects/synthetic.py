@@ -11,16 +11,23 @@ the classic false alarms drawn in on purpose: smooth stains and long, dead-strai
 formwork joints and planking edges (dark lines that are not cracks).
 Cracks are tortuous random walks, 1-4 px wide and tapering, darker where wider, with
 occasional branches. The label is the crack mask only.
+
+:func:`flight_crops` cuts training crops out of a flight that
+:mod:`bridge_pipeline.synthetic` rendered (also this project's own data): whole bridge
+faces with the renderer's concrete, cracks thinner than a pixel shaded by the share of
+each pixel they cover, stains and joints, with the truth masks as labels.
 """
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-__all__ = ["synthetic_photo", "synthetic_training_set"]
+__all__ = ["flight_crops", "synthetic_photo", "synthetic_training_set"]
 
 
 def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> np.ndarray:
@@ -159,3 +166,79 @@ def synthetic_training_set(
     """``n`` synthetic (photo, crack mask) pairs, reproducible from ``seed``."""
     rng = np.random.default_rng(seed)
     return [synthetic_photo(rng, shape) for _ in range(n)]
+
+
+def flight_crops(
+    upload_dir: str | Path,
+    *,
+    per_photo: int = 4,
+    size: int = 512,
+    seed: int = 0,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(crop, crack mask) pairs cut from a synthetic flight's photos, for training.
+
+    Parameters
+    ----------
+    upload_dir : path
+        One inspection date of a flight written by :func:`bridge_pipeline.synthetic.generate`
+        (or ``bridge-pipeline synth``): the photos and ``_truth/`` (``defects.json``,
+        ``masks/``).
+    per_photo : int
+        Crops per photo: half centred on a random crack pixel (when the photo shows one),
+        the rest anywhere. Crops that are mostly black (more than 30 % of pixels below 5
+        in every channel) are skipped.
+    size : int
+        Side of a crop (px).
+    seed : int
+        Where the crops fall.
+
+    Returns
+    -------
+    list of (image (size, size, 3) uint8 BGR, crack (size, size) bool)
+        Crack = truth mask pixels of cracks and pattern cracking; spalls and everything
+        else are background.
+    """
+    up = Path(upload_dir)
+    truth = up / "_truth"
+    if not (truth / "defects.json").is_file() or not (truth / "masks").is_dir():
+        raise ValueError(
+            f"{up} has no _truth/defects.json and _truth/masks/: pass one date folder of a "
+            "flight made by bridge-pipeline synth"
+        )
+    if per_photo < 1 or size < 32:
+        raise ValueError(f"per_photo must be >= 1 and size >= 32, got {per_photo}, {size}")
+    defects = json.loads((truth / "defects.json").read_text(encoding="utf-8"))
+    values = [d["mask_value"] for d in defects if d["kind"] in ("crack", "pattern_cracking")]
+    photos = sorted(p for p in up.iterdir() if p.suffix.lower() in (".jpg", ".jpeg"))
+    if not photos:
+        raise ValueError(f"{up} holds no JPEG photos")
+    rng = np.random.default_rng(seed)
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for photo in photos:
+        img = cv2.imread(str(photo), cv2.IMREAD_COLOR)
+        truth_mask = cv2.imread(str(truth / "masks" / f"{photo.stem}.png"), cv2.IMREAD_UNCHANGED)
+        if img is None or truth_mask is None:
+            raise ValueError(f"cannot read {photo.name} or its truth mask in {truth / 'masks'}")
+        h, w = truth_mask.shape[:2]
+        if h < size or w < size:
+            raise ValueError(f"{photo.name} is {w}x{h} px, smaller than a {size} px crop")
+        crack = np.isin(truth_mask, values)
+        ys, xs = np.nonzero(crack)
+        centres = []
+        for k in range(per_photo):
+            if k < per_photo // 2 and len(ys):
+                i = int(rng.integers(len(ys)))
+                centres.append((int(ys[i]), int(xs[i])))
+            else:
+                centres.append(
+                    (int(rng.integers(size // 2, h - size // 2 + 1)),
+                     int(rng.integers(size // 2, w - size // 2 + 1)))
+                )  # fmt: skip
+        for cy, cx in centres:
+            y0 = int(np.clip(cy - size // 2, 0, h - size))
+            x0 = int(np.clip(cx - size // 2, 0, w - size))
+            c = img[y0 : y0 + size, x0 : x0 + size]
+            if (c.max(axis=2) < 5).mean() > 0.3:
+                continue
+            out.append((c.copy(), crack[y0 : y0 + size, x0 : x0 + size].copy()))
+    return out

@@ -44,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", choices=sorted(CAMERA_PRESETS), default="phantom4pro")
     p.add_argument("--k1", type=float, default=-0.012, help="radial distortion (SIMPLE_RADIAL k)")
     p.add_argument(
+        "--standoff", type=float, default=None, metavar="M", help="side-pass stand-off (m)"
+    )
+    p.add_argument("--cracks", type=int, default=None, metavar="N", help="cracks at the first date")
+    p.add_argument(
         "--origin",
         default=None,
         metavar="LAT,LON,H",
@@ -84,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         camera=args.camera,
         k1=args.k1,
         origin=origin,
+        **({} if args.standoff is None else {"standoff_m": args.standoff}),
+        **({} if args.cracks is None else {"cracks": args.cracks}),
     )
     bar = None
     progress = None
