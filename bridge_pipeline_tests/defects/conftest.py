@@ -20,5 +20,10 @@ def tiny_model():
 
 @pytest.fixture()
 def crack_photo():
-    """A 256x256 synthetic photo with two cracks, and its crack mask."""
-    return synthetic_photo(np.random.default_rng(5), (256, 256), n_cracks=2)
+    """A 256x256 synthetic photo with two cracks, and its crack mask.
+
+    Seed 8: a photo whose cracks the shipped model finds in part (2 px recall 0.52). The
+    layout and stage tests need a crack found; how much of the generator's cracks the
+    model finds is held to a floor over several photos in ``test_imageio_detect``.
+    """
+    return synthetic_photo(np.random.default_rng(8), (256, 256), n_cracks=2)

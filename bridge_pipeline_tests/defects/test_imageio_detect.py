@@ -85,6 +85,17 @@ def test_default_detector_finds_a_synthetic_crack_in_any_layout(crack_photo):
     assert all(r["image"] == "p1" for r in det.defects)
 
 
+def test_shipped_model_finds_cracks_on_held_out_generated_photos():
+    """Eight generated photos the shipped model never saw (seed 99; it was trained on
+    seed 0): summed 2 px F1 0.52 for the model of 2026-12-23, 0.53 for the one before."""
+    from bridge_pipeline.defects.scoring import summed_scores
+    from bridge_pipeline.defects.synthetic import synthetic_training_set
+
+    data = synthetic_training_set(8, seed=99)
+    s = summed_scores([match_counts(detect_defects(b).mask, lab) for b, lab in data])[2.0]
+    assert s.f1 >= 0.45 and s.precision >= 0.4 and s.recall >= 0.4
+
+
 def test_tiling_bounds_memory_without_breaking_results(crack_photo):
     bgr, _ = crack_photo
     big = np.tile(bgr, (2, 2, 1))  # 512 x 512
