@@ -190,21 +190,3 @@ def truth_growth_widths(
             r, c = px[vis, 1], px[vis, 0]
             np.maximum.at(out, (r, c), np.maximum(wmm[vis], 1e-3).astype(np.float32))
     return out
-
-
-def truth_growth_image(
-    grown: dict,
-    mask_values: dict[str, int],
-    project,
-    truth_mask: np.ndarray,
-    shape: tuple[int, int],
-) -> np.ndarray:
-    """A thin (1 px) raster of the grown crack parts visible in one photo (bool).
-
-    ``grown`` as :func:`grown_polylines_world` gives it, with or without widths.
-    """
-    parts = {
-        did: [p if isinstance(p, tuple) else (p, np.zeros(len(p))) for p in lines]
-        for did, lines in grown.items()
-    }
-    return truth_growth_widths(parts, mask_values, project, truth_mask, shape) > 0
