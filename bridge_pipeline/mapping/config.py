@@ -14,7 +14,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "MAPPING_METHODS", "MAPPING_PRESETS", "MappingConfig"]
 
 # Bump when a change of code (not of parameters) changes the mapped defects.
-CODE_VERSION = "mapping-11"
+CODE_VERSION = "mapping-12"
 
 MAPPING_METHODS = ("zbuffer", "nearest")
 

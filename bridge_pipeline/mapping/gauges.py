@@ -75,6 +75,8 @@ GAUGE_COLUMNS = ("image", "x_px", "y_px", "width_mm")
 MIN_READINGS = 3
 MIN_READINGS_FOR_SLOPE = 8
 MIN_GSD_SPREAD = 1.5
+# Calibration models whose median residuals differ by less than this (mm) are tied.
+TIE_MM = 1e-6
 # The flight's own estimate of the per-pixel part: pairs of complete views of one crack
 # whose resolutions across it differ by this factor or more, from this many cracks.
 VIEW_PAIR_RATIO = 1.25
@@ -273,7 +275,11 @@ def fit_width_calibration(
         if slope_r >= 0.0 and intercept >= 0.0:
             models.append(("offset + per_gsd x gsd", float(intercept), float(slope_r), "readings"))
     scores = [float(np.median(np.abs(d - (a + b * g)))) for _, a, b, _ in models]
-    model, offset, per_gsd, source = models[int(np.argmin(scores))]
+    # a tie goes to the first model: "tie" within TIE_MM, as readings from photos of one
+    # resolution give the margin and the share the same residual up to rounding
+    best = min(scores)
+    pick = next(i for i, sc in enumerate(scores) if sc <= best + TIE_MM)
+    model, offset, per_gsd, source = models[pick]
     res = d - (offset + per_gsd * g)
     used = iter(res)
     for row in rows:
