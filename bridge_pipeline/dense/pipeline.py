@@ -60,7 +60,7 @@ from bridge_pipeline.dense.depth import (
 )
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
-from bridge_pipeline.dense.planes import detect_planes, plane_sweep_depth
+from bridge_pipeline.dense.planes import coplanar_groups, detect_planes, plane_sweep_depth
 from bridge_pipeline.reconstruction.colmap import colmap_log
 from bridge_pipeline.reconstruction.model import load_sparse_model
 
@@ -433,6 +433,10 @@ def _plane_pass(
         summary["planes"] = [p.to_dict() for p in planes]
         if not planes:
             break
+        # the same face found twice (in the maps and in the sparse points) is one surface
+        # for the sweep's interior test
+        surfaces = coplanar_groups(planes, config.plane_distance_gsd * gsd)
+        summary["n_surfaces"] = len(set(surfaces.tolist()))
         samples = []
         for k, name in enumerate(todo, start=1):
             ref = _view(rec, by_name[name])
@@ -453,6 +457,7 @@ def _plane_pass(
                 min_views=config.plane_min_views,
                 score_scale=config.plane_score_scale,
                 interior_px=config.plane_interior_px,
+                surfaces=surfaces,
             )
             won = swept.depth > 0
             if depth_map_path(ws, name).is_file():

@@ -38,7 +38,7 @@ import numpy as np
 
 from bridge_pipeline.dense.depth import PinholeView, linear_in_pixels
 
-__all__ = ["Plane", "PlaneSweepResult", "detect_planes", "plane_sweep_depth"]
+__all__ = ["Plane", "PlaneSweepResult", "coplanar_groups", "detect_planes", "plane_sweep_depth"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +75,7 @@ class Plane:
             "normal": [float(v) for v in self.normal],
             "offset_m": float(self.offset),
             "centre_m": [float(v) for v in self.centre],
+            "axes": [[float(v) for v in axis] for axis in self.axes],
             "extent_m": [[float(a), float(b)] for a, b in self.extent],
             "support": int(self.support),
             "rms_m": float(self.rms_m),
@@ -185,6 +186,51 @@ def detect_planes(
     return planes[:max_planes]
 
 
+def _corners(plane: Plane) -> np.ndarray:
+    (u0, u1), (v0, v1) = plane.extent
+    return np.array(
+        [plane.centre + u * plane.axes[0] + v * plane.axes[1] for u in (u0, u1) for v in (v0, v1)]
+    )
+
+
+def coplanar_groups(planes: list[Plane], distance_m: float) -> np.ndarray:
+    """One label per plane: planes that are the same surface share it.
+
+    The same face is often found more than once (in the depth maps of each round and in
+    the sparse points, or as two patches of one RANSAC plane). Plane ``a`` joins the
+    group of a larger plane ``b`` when every corner of ``a``'s rectangle lies within
+    ``distance_m`` of ``b``'s plane and the two rectangles overlap (transitively).
+
+    Returns an int array of length ``len(planes)`` (the smallest index in each group).
+    """
+    n = len(planes)
+    parent = np.arange(n)
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return int(i)
+
+    corners = [_corners(p) for p in planes]
+    for a in range(n):
+        for b in range(n):
+            if a == b or planes[a].support > planes[b].support:
+                continue
+            if planes[a].support == planes[b].support and a < b:
+                continue
+            pb = planes[b]
+            if np.max(np.abs(corners[a] @ pb.normal + pb.offset)) > distance_m:
+                continue
+            # overlap of a's rectangle with b's, in b's in-plane coordinates
+            uv = (corners[a] - pb.centre) @ pb.axes.T
+            lo, hi = uv.min(axis=0), uv.max(axis=0)
+            if np.all(lo <= pb.extent[:, 1]) and np.all(hi >= pb.extent[:, 0]):
+                ra, rb = root(a), root(b)
+                parent[max(ra, rb)] = min(ra, rb)
+    return np.array([root(i) for i in range(n)], dtype=np.int32)
+
+
 @dataclasses.dataclass(frozen=True)
 class PlaneSweepResult:
     """Per-pixel outcome of :func:`plane_sweep_depth` (all maps (h, w)).
@@ -256,6 +302,7 @@ def plane_sweep_depth(
     max_incidence_deg: float = 80.0,
     score_scale: float = 1.0,
     interior_px: int = 0,
+    surfaces: np.ndarray | None = None,
 ) -> PlaneSweepResult:
     """Depth of ``ref`` from the bounded planes that explain its pixels.
 
@@ -286,6 +333,10 @@ def plane_sweep_depth(
     interior_px : int
         Keep a pixel only if every pixel within this many (at the scoring scale) took the
         same plane: drops the rim where a window straddling a face's edge scored the edge.
+    surfaces : int array or None
+        A surface label per plane (:func:`coplanar_groups`) for the ``interior_px`` test:
+        neighbouring pixels that took two planes of one surface (the same face found
+        twice) count as the same; ``None``: each plane its own surface.
     """
     if score_scale != 1.0:
         return _scaled_sweep(
@@ -301,6 +352,7 @@ def plane_sweep_depth(
             min_texture=min_texture,
             max_incidence_deg=max_incidence_deg,
             interior_px=interior_px,
+            surfaces=surfaces,
         )
     h, w = ref.height, ref.width
     k = window_px
@@ -393,7 +445,10 @@ def plane_sweep_depth(
     if interior_px > 0:
         # a window that straddles a face's edge scores the edge, not the pixel: keep only
         # pixels whose neighbourhood took the same plane
-        lab = np.where(keep, index, -1).astype(np.float32)
+        table = np.append(
+            np.arange(len(planes)) if surfaces is None else np.asarray(surfaces), -1
+        ).astype(np.float32)
+        lab = np.where(keep, table[index], -1.0).astype(np.float32)
         kern = np.ones((2 * interior_px + 1, 2 * interior_px + 1), np.uint8)
         keep &= (cv2.erode(lab, kern) == lab) & (cv2.dilate(lab, kern) == lab)
     depth[~keep] = 0.0

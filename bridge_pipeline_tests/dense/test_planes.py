@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bridge_pipeline.dense import DenseConfig, PinholeView
-from bridge_pipeline.dense.planes import Plane, detect_planes, plane_sweep_depth
+from bridge_pipeline.dense.planes import Plane, coplanar_groups, detect_planes, plane_sweep_depth
 from bridge_pipeline_tests.dense import scene
 
 
@@ -167,6 +167,44 @@ def test_plane_sweep_interior_drops_the_rim_of_a_face():
     lab = inner.plane
     edge = (lab[:, 1:] >= 0) & (lab[:, :-1] >= 0) & (lab[:, 1:] != lab[:, :-1])
     assert not edge.any()
+
+
+def _tilted(plane: Plane, *, lift_m: float, tilt_deg: float) -> Plane:
+    """The plane raised by ``lift_m`` and turned by ``tilt_deg`` about its first axis."""
+    a = np.radians(tilt_deg)
+    n = np.cos(a) * plane.normal + np.sin(a) * plane.axes[1]
+    v = np.cos(a) * plane.axes[1] - np.sin(a) * plane.normal
+    centre = plane.centre + lift_m * plane.normal
+    return _bounded(n, -n @ centre, centre, [plane.axes[0], v], plane.extent)
+
+
+def test_coplanar_groups_joins_the_same_face_found_twice():
+    ground_again = _tilted(GROUND, lift_m=0.004, tilt_deg=0.005)  # within 1 cm everywhere
+    raised = _tilted(GROUND, lift_m=0.3, tilt_deg=0.0)  # a parallel face 30 cm up
+    far = _bounded([0, 0, 1], 0.0, [100, 1.5, 0], [[1, 0, 0], [0, 1, 0]], [[-5, 5], [-5, 5]])
+    steep = _tilted(GROUND, lift_m=0.0, tilt_deg=2.0)  # 2 deg: 70 cm off at 20 m
+    planes = [GROUND, WALL, ground_again, raised, far, steep]
+    groups = coplanar_groups(planes, 0.01)
+    assert groups[2] == groups[0]
+    assert len({groups[k] for k in (0, 1, 3, 4, 5)}) == 5
+    assert list(coplanar_groups([], 0.01)) == []
+
+
+def test_plane_sweep_interior_counts_the_same_face_twice_as_one():
+    # the ground found twice, 0.5 mm apart: neighbouring pixels take either copy, so the
+    # interior test that compares plane indices keeps only scattered pixels of it
+    views = _views(3, 1.5)
+    (ref_img, ref), sources = views[1], [views[0], views[2]]
+    twice = [GROUND, WALL, _tilted(GROUND, lift_m=0.0005, tilt_deg=0.0)]
+    once = plane_sweep_depth(ref_img, ref, sources, [GROUND, WALL], (2.0, 15.0), interior_px=2)
+    by_index = plane_sweep_depth(ref_img, ref, sources, twice, (2.0, 15.0), interior_px=2)
+    by_surface = plane_sweep_depth(
+        ref_img, ref, sources, twice, (2.0, 15.0), interior_px=2,
+        surfaces=coplanar_groups(twice, 0.01),
+    )  # fmt: skip
+    n_once = np.sum(once.depth > 0)
+    assert np.sum(by_index.depth > 0) < 0.8 * n_once
+    assert abs(np.sum(by_surface.depth > 0) - n_once) < 0.02 * n_once
 
 
 def test_config_checks_the_plane_settings():

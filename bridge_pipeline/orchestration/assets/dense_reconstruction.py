@@ -51,7 +51,7 @@ class DenseReconstructionConfig(Config):
     op_tags=stage_op_tags("dense_reconstruction"),
     pool="gpu",
     deps=[sparse_reconstruction],
-    code_version=f"2-{DENSE_PRESETS['default'].hash[:8]}",
+    code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
     kinds={"colmap", "opencv"},
     tags={"bridge_pipeline/heavy": "cpu"},
@@ -93,7 +93,7 @@ def dense_reconstruction(
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("georeferenced_cloud"),
     deps=[dense_reconstruction, sparse_reconstruction],
-    code_version=f"2-{DENSE_PRESETS['default'].hash[:8]}",
+    code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
     kinds={"las", "ply"},
     description="The fused cloud cleaned (density, distance, statistical and ground "
