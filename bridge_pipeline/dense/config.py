@@ -84,6 +84,11 @@ class DenseConfig(HashedConfig):
         A pixel takes its best plane only when that plane's score reaches this.
     plane_min_views : int
         A pixel's score for a plane is the mean NCC of its best this-many neighbours.
+    plane_single_view_ncc : float or None
+        Where a face is in the frame of the reference and only one neighbour (a third of
+        what the sample flight sees is in two or three photos), a plane that fits that
+        one neighbour at this NCC gives the depth; fusion still needs two depth maps to
+        agree. ``None``: such pixels get no depth from the planes.
     plane_sparse_min_support : int
         Planes are also found in the sparse model's points (track length >= 3), which
         reach faces the matching missed entirely; a plane there needs this many points.
@@ -177,6 +182,7 @@ class DenseConfig(HashedConfig):
     plane_window_px: int = 5
     plane_min_ncc: float = 0.6
     plane_min_views: int = 2
+    plane_single_view_ncc: float | None = 0.7
     plane_sparse_min_support: int = 30
     plane_sparse_min_patch_support: int = 5
     plane_sparse_patch_gsd: float = 100.0
@@ -224,6 +230,9 @@ class DenseConfig(HashedConfig):
             raise ValueError(f"plane_score_scale must be in [0.1, 1], got {self.plane_score_scale}")
         if not -1.0 < self.plane_min_ncc < 1.0:
             raise ValueError(f"plane_min_ncc must be in (-1, 1), got {self.plane_min_ncc}")
+        single = self.plane_single_view_ncc
+        if single is not None and not -1.0 < single < 1.0:
+            raise ValueError(f"plane_single_view_ncc must be in (-1, 1) or None, got {single}")
         if self.max_disparities_px < 16:
             raise ValueError(f"max_disparities_px must be >= 16, got {self.max_disparities_px}")
         for field in (

@@ -458,6 +458,7 @@ def _plane_pass(
                 score_scale=config.plane_score_scale,
                 interior_px=config.plane_interior_px,
                 surfaces=surfaces,
+                single_view_ncc=config.plane_single_view_ncc,
             )
             won = swept.depth > 0
             if depth_map_path(ws, name).is_file():

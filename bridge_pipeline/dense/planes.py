@@ -303,6 +303,7 @@ def plane_sweep_depth(
     score_scale: float = 1.0,
     interior_px: int = 0,
     surfaces: np.ndarray | None = None,
+    single_view_ncc: float | None = None,
 ) -> PlaneSweepResult:
     """Depth of ``ref`` from the bounded planes that explain its pixels.
 
@@ -337,6 +338,11 @@ def plane_sweep_depth(
         A surface label per plane (:func:`coplanar_groups`) for the ``interior_px`` test:
         neighbouring pixels that took two planes of one surface (the same face found
         twice) count as the same; ``None``: each plane its own surface.
+    single_view_ncc : float or None
+        Where no plane scores in ``min_views`` neighbours (the surface is in the frame of
+        the reference and one neighbour only), take the plane that fits best in a single
+        neighbour when its NCC reaches this (stricter than ``min_ncc``); ``None``: such
+        pixels get no depth. Fusion still needs two depth maps to agree.
     """
     if score_scale != 1.0:
         return _scaled_sweep(
@@ -353,6 +359,7 @@ def plane_sweep_depth(
             max_incidence_deg=max_incidence_deg,
             interior_px=interior_px,
             surfaces=surfaces,
+            single_view_ncc=single_view_ncc,
         )
     h, w = ref.height, ref.width
     k = window_px
@@ -378,6 +385,11 @@ def plane_sweep_depth(
     need = min(min_views, len(srcs))
     if need == 0:
         return PlaneSweepResult(depth, np.zeros((h, w, 3), np.float32), best, index)
+    single = single_view_ncc is not None and need >= 2
+    if single:
+        best1 = np.full((h, w), -1.0, np.float32)
+        depth1 = np.zeros((h, w), np.float32)
+        index1 = np.full((h, w), -1, np.int32)
     z_near, z_far = depth_range_m
     cos_max = np.float32(np.cos(np.radians(max_incidence_deg)))
     kernel = np.ones((k, k), np.uint8)
@@ -441,7 +453,17 @@ def plane_sweep_depth(
         best[roi][win] = score[win]
         depth[roi][win] = z[win]
         index[roi][win] = p_idx
+        if single:
+            # seen by one neighbour only: its NCC, for the pixels no plane wins otherwise
+            alone = mask & (top[0] > best1[roi]) & (top[min(1, need - 1)] <= -1.0)
+            best1[roi][alone] = top[0][alone]
+            depth1[roi][alone] = z[alone]
+            index1[roi][alone] = p_idx
     keep = best >= min_ncc
+    if single:
+        fill = ~keep & (best1 >= single_view_ncc)
+        best[fill], depth[fill], index[fill] = best1[fill], depth1[fill], index1[fill]
+        keep |= fill
     if interior_px > 0:
         # a window that straddles a face's edge scores the edge, not the pixel: keep only
         # pixels whose neighbourhood took the same plane

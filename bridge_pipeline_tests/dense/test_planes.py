@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -207,9 +209,31 @@ def test_plane_sweep_interior_counts_the_same_face_twice_as_one():
     assert abs(np.sum(by_surface.depth > 0) - n_once) < 0.02 * n_once
 
 
+def test_plane_sweep_takes_a_single_neighbour_only_where_asked_and_strictly():
+    views = _views(3, 1.5)
+    (ref_img, ref), (src_img, src) = views[1], views[0]
+    # the second neighbour has flown 1 km sideways: the scene is out of its frame
+    away = dataclasses.replace(src, t=src.t + np.array([1000.0, 0.0, 0.0]))
+    sources = [(src_img, src), (src_img, away)]
+    planes = [GROUND, WALL]
+    strict = plane_sweep_depth(ref_img, ref, sources, planes, (2.0, 15.0))
+    assert not np.any(strict.depth > 0)  # two views needed, one sees the surface
+    single = plane_sweep_depth(ref_img, ref, sources, planes, (2.0, 15.0), single_view_ncc=0.7)
+    pair = plane_sweep_depth(ref_img, ref, sources[:1], planes, (2.0, 15.0))  # one neighbour
+    got = single.depth > 0
+    assert got.mean() > 0.5
+    assert np.all(single.score[got] >= 0.7)
+    # the same pixels a single-neighbour sweep keeps at NCC >= 0.7, with the same depth
+    assert np.array_equal(got, (pair.depth > 0) & (pair.score >= 0.7))
+    assert np.array_equal(single.depth[got], pair.depth[got])
+
+
 def test_config_checks_the_plane_settings():
     with pytest.raises(ValueError, match="plane_window_px"):
         DenseConfig(plane_window_px=4)
+    with pytest.raises(ValueError, match="plane_single_view_ncc"):
+        DenseConfig(plane_single_view_ncc=1.0)
+    assert DenseConfig(plane_single_view_ncc=None).plane_single_view_ncc is None
     with pytest.raises(ValueError, match="plane_score_scale"):
         DenseConfig(plane_score_scale=2.0)
     with pytest.raises(ValueError, match="plane_voxel_gsd"):
