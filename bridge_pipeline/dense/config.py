@@ -179,7 +179,7 @@ class DenseConfig(HashedConfig):
     plane_margin_gsd: float = 50.0
     plane_min_support: int = 100
     max_planes: int = 200
-    plane_window_px: int = 5
+    plane_window_px: int = 7
     plane_min_ncc: float = 0.6
     plane_min_views: int = 2
     plane_single_view_ncc: float | None = 0.7
