@@ -17,9 +17,11 @@ assets make them, in a child process so that its peak memory is its own):
   bridge structure alone (LAS class 17), and over the bridge surface the flight sees
   (the floor's "visible" surface: points in the frame of at least two cameras and not
   occluded, ray-cast against the true meshes; ``seen`` is that share of the bridge's
-  surface), CPU seconds per image and per megapixel (depth
-  maps + fusion, all threads), the 12 MP equivalent (floor <= 40 core-seconds), and the
-  child's peak resident memory (floor <= 8 GB for 50 images).
+  surface); the same over the part of that surface whose two best views are within
+  60 deg of its normal (``seen_le60``: its share of the seen surface), CPU seconds
+  per image and per megapixel (depth maps + fusion, all threads), the 12 MP equivalent
+  (floor <= 40 core-seconds), and the child's peak resident memory (floor <= 8 GB for 50
+  images).
 - Strecha fountain-P11 (``../shared/data/sfm/strecha``; no GPS, so the cloud stays in the
   model frame): sparse stage with the ground-truth K, then dense; point count and
   rendered views (``--figures`` copies them, e.g. to ``docs/img``).
@@ -233,8 +235,12 @@ def synthetic_gsd_m(upload: Path, focal_px: float, scene=None) -> float:
     return float(np.median(np.concatenate(depths)) / focal_px)
 
 
-def views_seeing(points: np.ndarray, upload: Path, scene) -> np.ndarray:
-    """How many of the flight's cameras see each point (in the frame, not occluded)."""
+def views_seeing(
+    points: np.ndarray, upload: Path, scene, normals: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """How many of the flight's cameras see each point (in the frame, not occluded), and
+    the incidence angle (deg, from the surface normal) of its second-best view (90 where
+    fewer than two cameras see it, or without ``normals``)."""
     import open3d as o3d
 
     meta = json.loads((upload / "_truth" / "truth.json").read_text())
@@ -242,6 +248,7 @@ def views_seeing(points: np.ndarray, upload: Path, scene) -> np.ndarray:
     f, cx, cy, _ = meta["camera"]["params"]
     w, h = meta["camera"]["width"], meta["camera"]["height"]
     count = np.zeros(len(points), int)
+    best = np.full((2, len(points)), 90.0)  # the two smallest incidence angles
     for cam in cams:
         r = np.array(cam["cam_from_world"]["rotation_matrix"]).reshape(3, 3)
         c = np.array(cam["projection_center_world_m"])
@@ -253,8 +260,15 @@ def views_seeing(points: np.ndarray, upload: Path, scene) -> np.ndarray:
         dist = np.linalg.norm(d, axis=1)
         rays = np.hstack([np.tile(c, (len(d), 1)), d / dist[:, None]]).astype(np.float32)
         t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        count[idx[np.abs(t_hit - dist) < 0.02]] += 1
-    return count
+        vis = np.abs(t_hit - dist) < 0.02
+        count[idx[vis]] += 1
+        if normals is not None:
+            cos = np.abs(np.sum(d[vis] / dist[vis, None] * normals[idx[vis]], axis=1))
+            inc = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+            lo, hi = np.minimum(best[0, idx[vis]], inc), np.maximum(best[0, idx[vis]], inc)
+            best[1, idx[vis]] = np.minimum(best[1, idx[vis]], hi)
+            best[0, idx[vis]] = lo
+    return count, best[1]
 
 
 def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -> dict:
@@ -285,7 +299,10 @@ def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     nn = np.asarray(pcd_gt.compute_point_cloud_distance(pcd))
     bridge = sample["class_code"] == 17
-    seen = views_seeing(gt, upload, scene) >= 2
+    n_views, second_incidence = views_seeing(gt, upload, scene, sample["normal_world"])
+    seen = n_views >= 2
+    # the same, for the surface whose two best views are within 60 deg of its normal
+    square = seen & (second_incidence <= 60.0)
     return {
         "gsd_mm": 1000 * gsd_m,
         "median_dist_mm": float(1000 * np.median(dist)),
@@ -296,6 +313,8 @@ def score_synthetic(cloud_dir: Path, sparse: Path, upload: Path, gsd_m: float) -
         "complete_bridge_5gsd_pct": float(100 * np.mean(nn[bridge] <= 5 * gsd_m)),
         "seen_bridge_pct": float(100 * np.mean(seen[bridge])),
         "complete_seen_bridge_pct": float(100 * np.mean(nn[bridge & seen] <= 2 * gsd_m)),
+        "seen_le60_pct": float(100 * np.mean(square[bridge]) / max(np.mean(seen[bridge]), 1e-9)),
+        "complete_seen_le60_pct": float(100 * np.mean(nn[bridge & square] <= 2 * gsd_m)),
         "align_scale": s,
     }
 
