@@ -235,14 +235,37 @@ def synthetic_gsd_m(upload: Path, focal_px: float, scene=None) -> float:
     return float(np.median(np.concatenate(depths)) / focal_px)
 
 
+def visible_from(points: np.ndarray, idx: np.ndarray, centre: np.ndarray, scene):
+    """Which of ``points[idx]`` (in a camera's frame) the camera at ``centre`` sees, not
+    occluded by the true meshes: ``(visible (len(idx),) bool, unit rays (len(idx), 3))``."""
+    import open3d as o3d
+
+    d = points[idx] - centre
+    dist = np.linalg.norm(d, axis=1)
+    unit = d / dist[:, None]
+    rays = np.hstack([np.tile(centre, (len(d), 1)), unit]).astype(np.float32)
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return np.abs(t_hit - dist) < 0.02, unit
+
+
+def keep_two_best_incidences(
+    best: np.ndarray, sel: np.ndarray, rays: np.ndarray, normals: np.ndarray
+) -> None:
+    """Fold the incidence angles (deg) of ``rays`` on ``normals[sel]`` into ``best``
+    ((2, n): the two smallest so far per point), in place."""
+    cos = np.abs(np.sum(rays * normals[sel], axis=1))
+    inc = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+    lo, hi = np.minimum(best[0, sel], inc), np.maximum(best[0, sel], inc)
+    best[1, sel] = np.minimum(best[1, sel], hi)
+    best[0, sel] = lo
+
+
 def views_seeing(
     points: np.ndarray, upload: Path, scene, normals: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """How many of the flight's cameras see each point (in the frame, not occluded), and
     the incidence angle (deg, from the surface normal) of its second-best view (90 where
     fewer than two cameras see it, or without ``normals``)."""
-    import open3d as o3d
-
     meta = json.loads((upload / "_truth" / "truth.json").read_text())
     cams = json.loads((upload / "_truth" / "cameras.json").read_text())
     f, cx, cy, _ = meta["camera"]["params"]
@@ -256,18 +279,10 @@ def views_seeing(
         z = np.where(pc[:, 2] > 0.1, pc[:, 2], np.inf)
         u, v = f * pc[:, 0] / z + cx, f * pc[:, 1] / z + cy
         idx = np.flatnonzero(np.isfinite(z) & (u >= 0) & (u < w) & (v >= 0) & (v < h))
-        d = points[idx] - c
-        dist = np.linalg.norm(d, axis=1)
-        rays = np.hstack([np.tile(c, (len(d), 1)), d / dist[:, None]]).astype(np.float32)
-        t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        vis = np.abs(t_hit - dist) < 0.02
+        vis, rays = visible_from(points, idx, c, scene)
         count[idx[vis]] += 1
         if normals is not None:
-            cos = np.abs(np.sum(d[vis] / dist[vis, None] * normals[idx[vis]], axis=1))
-            inc = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
-            lo, hi = np.minimum(best[0, idx[vis]], inc), np.maximum(best[0, idx[vis]], inc)
-            best[1, idx[vis]] = np.minimum(best[1, idx[vis]], hi)
-            best[0, idx[vis]] = lo
+            keep_two_best_incidences(best, idx[vis], rays[vis], normals)
     return count, best[1]
 
 

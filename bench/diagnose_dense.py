@@ -33,7 +33,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_dense import _truth_scene, synthetic_gsd_m  # noqa: E402
+from bench_dense import (  # noqa: E402
+    _truth_scene,
+    keep_two_best_incidences,
+    synthetic_gsd_m,
+    visible_from,
+)
 from benchtable import print_table  # noqa: E402
 
 BANDS = (0.0, 45.0, 60.0, 70.0, 80.0, 90.01)
@@ -55,8 +60,7 @@ def surface_group(element_id: str, normal_z: float) -> str:
 
 def per_view(out: Path, gt: np.ndarray, normals: np.ndarray, scene, gsd_m: float):
     """Per sample: views seeing it, views whose depth map is right there, and the
-    incidence angles of its two best views."""
-    import open3d as o3d
+    incidence angle of its second-best view."""
     import pycolmap
 
     from bridge_pipeline.dense import depth_map_path, read_colmap_array
@@ -79,19 +83,10 @@ def per_view(out: Path, gt: np.ndarray, normals: np.ndarray, scene, gsd_m: float
         idx = np.flatnonzero(
             np.isfinite(z) & (u >= 0) & (u < cam.width - 1) & (v >= 0) & (v < cam.height - 1)
         )
-        c = -r.T @ t
-        d = gt[idx] - c
-        dist = np.linalg.norm(d, axis=1)
-        rays = np.hstack([np.tile(c, (len(d), 1)), d / dist[:, None]]).astype(np.float32)
-        hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        vis = np.abs(hit - dist) < 0.02
+        vis, rays = visible_from(gt, idx, -r.T @ t, scene)
         seen = idx[vis]
         n_seen[seen] += 1
-        cos = np.abs(np.sum(d[vis] / dist[vis, None] * normals[seen], axis=1))
-        inc = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
-        lo, hi = np.minimum(best[0, seen], inc), np.maximum(best[0, seen], inc)
-        best[1, seen] = np.minimum(best[1, seen], hi)
-        best[0, seen] = lo
+        keep_two_best_incidences(best, seen, rays[vis], normals)
         if depth is not None:
             got = depth[np.round(v[seen]).astype(int), np.round(u[seen]).astype(int)]
             right = (got > 0) & (np.abs(got - z[seen]) <= 2 * gsd_m)

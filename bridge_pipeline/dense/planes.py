@@ -32,6 +32,7 @@ wide baselines make large for sweeps and semi-global matching alike).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import cv2
 import numpy as np
@@ -213,21 +214,18 @@ def coplanar_groups(planes: list[Plane], distance_m: float) -> np.ndarray:
         return int(i)
 
     corners = [_corners(p) for p in planes]
-    for a in range(n):
-        for b in range(n):
-            if a == b or planes[a].support > planes[b].support:
-                continue
-            if planes[a].support == planes[b].support and a < b:
-                continue
-            pb = planes[b]
-            if np.max(np.abs(corners[a] @ pb.normal + pb.offset)) > distance_m:
-                continue
-            # overlap of a's rectangle with b's, in b's in-plane coordinates
-            uv = (corners[a] - pb.centre) @ pb.axes.T
-            lo, hi = uv.min(axis=0), uv.max(axis=0)
-            if np.all(lo <= pb.extent[:, 1]) and np.all(hi >= pb.extent[:, 0]):
-                ra, rb = root(a), root(b)
-                parent[max(ra, rb)] = min(ra, rb)
+    for i, j in itertools.combinations(range(n), 2):
+        # the smaller plane joins the larger; of two the same size, the later one
+        a, b = (i, j) if planes[i].support < planes[j].support else (j, i)
+        pb = planes[b]
+        if np.max(np.abs(corners[a] @ pb.normal + pb.offset)) > distance_m:
+            continue
+        # overlap of a's rectangle with b's, in b's in-plane coordinates
+        uv = (corners[a] - pb.centre) @ pb.axes.T
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        if np.all(lo <= pb.extent[:, 1]) and np.all(hi >= pb.extent[:, 0]):
+            ra, rb = root(a), root(b)
+            parent[max(ra, rb)] = min(ra, rb)
     return np.array([root(i) for i in range(n)], dtype=np.int32)
 
 
@@ -263,11 +261,7 @@ def _in_camera(plane: Plane, view: PinholeView) -> tuple[np.ndarray, float, np.n
 
 def _plane_box(plane: Plane, view: PinholeView, *, pad: int) -> tuple[int, int, int, int] | None:
     """Pixel box ``(x0, y0, x1, y1)`` of the plane's rectangle in the view; None if off it."""
-    (u0, u1), (v0, v1) = plane.extent
-    corners = np.array(
-        [plane.centre + u * plane.axes[0] + v * plane.axes[1] for u in (u0, u1) for v in (v0, v1)]
-    )
-    cam = corners @ view.R.T + view.t
+    cam = _corners(plane) @ view.R.T + view.t
     if np.all(cam[:, 2] <= 0):
         return None
     if np.any(cam[:, 2] <= 1e-3):  # the rectangle crosses the camera plane: no tight box
@@ -455,7 +449,7 @@ def plane_sweep_depth(
         index[roi][win] = p_idx
         if single:
             # seen by one neighbour only: its NCC, for the pixels no plane wins otherwise
-            alone = mask & (top[0] > best1[roi]) & (top[min(1, need - 1)] <= -1.0)
+            alone = mask & (top[0] > best1[roi]) & (top[1] <= -1.0)
             best1[roi][alone] = top[0][alone]
             depth1[roi][alone] = z[alone]
             index1[roi][alone] = p_idx
