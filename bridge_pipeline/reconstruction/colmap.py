@@ -4,6 +4,8 @@ One ``database.db`` per stage folder; COLMAP writes its log (glog, on file descr
 to a file in that folder: :func:`colmap_log` points fd 2 at the file for the duration
 of each call. While it does, anything else the process writes to stderr lands there
 too, so run one reconstruction per process (Dagster's multiprocess executor does).
+Importing this module makes glog write to stderr only (:func:`glog_to_stderr`), never
+to log files of its own.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ __all__ = [
     "camera_groups",
     "colmap_log",
     "extract_features",
+    "glog_to_stderr",
     "map_images",
     "match_images",
     "pair_statistics",
@@ -35,6 +38,23 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _EXIF_IFD, _FOCAL_MM = 0x8769, 0x920A
+
+
+def glog_to_stderr() -> None:
+    """Send COLMAP's glog messages to stderr only, with no log files.
+
+    pycolmap's default also writes each process's messages to files
+    ``<program>.<host>.<user>.log.<LEVEL>.<date>-<time>.<pid>`` in ``$TMPDIR`` (or
+    ``/tmp``), a set per run that nothing removes. On stderr they reach the stage's
+    ``colmap.log`` during :func:`colmap_log`, and Dagster's compute log of the step
+    otherwise. glog opens its files at the first message of the process, so this must
+    run before any pycolmap call: the module calls it when it is imported (importing
+    ``bridge_pipeline.reconstruction`` or any of its modules does).
+    """
+    pycolmap.logging.logtostderr = True
+
+
+glog_to_stderr()
 
 
 @contextlib.contextmanager
