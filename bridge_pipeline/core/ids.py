@@ -21,11 +21,18 @@ __all__ = [
 
 BRIDGE_ID_RULE = (
     "a bridge id is 1-64 ASCII characters from letters, digits, '-', '_' and '.', "
-    "and does not start with '.'"
+    "does not start with '.' or '_' (the landing zone ignores such folders), does not end "
+    "with '.', and is not a name Windows reserves for devices (CON, PRN, AUX, NUL, "
+    "COM0-COM9, LPT0-LPT9, also with an extension such as 'NUL.1')"
 )
 DATE_RULE = "an inspection date is a real calendar date written YYYY-MM-DD, at most one day ahead"
 
-_BRIDGE_RE = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,63}")
+_BRIDGE_RE = re.compile(r"[A-Za-z0-9\-](?:[A-Za-z0-9_.\-]{0,62}[A-Za-z0-9_\-])?")
+# Device names Windows reserves in every folder, with or without an extension: a bridge
+# id becomes a folder name in the store and in every export a bridge owner copies around.
+_WINDOWS_RESERVED = frozenset(
+    {"CON", "PRN", "AUX", "NUL"} | {f"COM{i}" for i in range(10)} | {f"LPT{i}" for i in range(10)}
+)
 _DATE_RE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
 
@@ -37,6 +44,11 @@ def validate_bridge_id(bridge_id: object) -> str:
     """Return ``bridge_id`` unchanged if it is allowed, else raise :class:`InvalidIdError`."""
     if not isinstance(bridge_id, str) or not _BRIDGE_RE.fullmatch(bridge_id):
         raise InvalidIdError(f"invalid bridge id {bridge_id!r}: {BRIDGE_ID_RULE}")
+    if bridge_id.split(".", 1)[0].upper() in _WINDOWS_RESERVED:
+        raise InvalidIdError(
+            f"invalid bridge id {bridge_id!r}: {bridge_id.split('.', 1)[0]!r} is a device "
+            f"name on Windows; {BRIDGE_ID_RULE}"
+        )
     return bridge_id
 
 

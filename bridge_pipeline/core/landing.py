@@ -12,14 +12,25 @@ Layout::
 
 ``_READY`` may be empty or hold a manifest of ``sha256  filename`` lines (the output of
 ``sha256sum``); then every file of the upload must be listed and match.
+
+Nothing outside the upload folder is ever read: symbolic links (to files or folders, and
+an upload or bridge folder that is itself a link) and special files (FIFOs, devices,
+sockets) refuse the upload with the file named, and files are opened one path component
+at a time without following links. Side files (``flight.json``, ``gcps.csv``,
+``crack_gauges.csv``, ``_READY``) have a size cap and are checked here, so a bad one
+refuses the upload before any stage runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import hashlib
+import importlib
 import json
 import os
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
@@ -31,12 +42,14 @@ __all__ = [
     "FLIGHT_FILE",
     "IMAGE_SUFFIXES",
     "READY_FILE",
+    "UnsafeFileError",
     "Upload",
     "content_hash",
     "default_landing_root",
     "inspect_upload",
     "iter_upload_dirs",
     "list_upload_files",
+    "open_upload_file",
     "read_flight_json",
     "sha256_file",
     "write_ready",
@@ -46,6 +59,24 @@ READY_FILE = "_READY"
 FLIGHT_FILE = "flight.json"
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff"})
 _FLIGHT_KEYS = {"bridge_name", "epsg", "operator", "uav", "notes"}
+# Size caps for the small files an upload carries (bytes). A real flight.json is a few
+# hundred bytes; a manifest line is about 100 bytes, so 8 MB lists some 80,000 files.
+MAX_FLIGHT_JSON_BYTES = 1 << 20
+MAX_READY_BYTES = 8 << 20
+MAX_SIDE_FILE_BYTES = 16 << 20
+# Side files checked at ingest by the reader the stage that uses them calls later
+# (module, function; the function takes a path and raises ValueError saying what is
+# wrong). Imported only when the file is present.
+SIDE_FILE_CHECKS: dict[str, tuple[str, str]] = {
+    "gcps.csv": ("bridge_pipeline.reconstruction.gcps", "read_gcps_csv"),
+    "crack_gauges.csv": ("bridge_pipeline.mapping.gauges", "read_crack_gauges"),
+}
+_OPEN_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+_DIR_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | getattr(os, "O_DIRECTORY", 0)
+
+
+class UnsafeFileError(OSError):
+    """A path in an upload that is a link or a special file, or that leaves the upload."""
 
 
 def default_landing_root() -> Path:
@@ -53,26 +84,127 @@ def default_landing_root() -> Path:
     return Path(os.environ.get("BRIDGE_PIPELINE_LANDING", "data/landing")).absolute()
 
 
-def sha256_file(path: Path, *, chunk: int = 1 << 20) -> str:
+def _kind(mode: int) -> str:
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device file"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    return "not a regular file"
+
+
+@contextlib.contextmanager
+def open_upload_file(upload_dir: Path, rel: str) -> Iterator[tuple[int, os.stat_result]]:
+    """Open ``upload_dir / rel`` for reading without following any link on the way.
+
+    Each folder of ``rel`` is opened relative to the one before with ``O_NOFOLLOW``, and
+    the file itself too (non-blocking, so a FIFO cannot hang the caller); it must be a
+    regular file. Yields the file descriptor and its ``fstat``; closes it after.
+
+    Raises
+    ------
+    UnsafeFileError
+        A component is a link, the file is not a regular file, or ``rel`` leaves the folder.
+    """
+    parts = Path(rel).parts
+    if not parts or Path(rel).is_absolute() or any(p in ("..", ".", "") for p in parts):
+        raise UnsafeFileError(f"{rel!r} is not a path inside the upload")
+    fds: list[int] = []
+    try:
+        fds.append(os.open(upload_dir, _DIR_FLAGS))
+        for part in parts[:-1]:
+            fds.append(os.open(part, _DIR_FLAGS, dir_fd=fds[-1]))
+        fd = os.open(parts[-1], _OPEN_FLAGS, dir_fd=fds[-1])
+    except OSError as exc:
+        for d in fds:
+            os.close(d)
+        if exc.errno in (errno.ELOOP, errno.ENOTDIR):  # a link, or a link used as a folder
+            raise UnsafeFileError(f"{rel} is a symbolic link or lies behind one") from None
+        raise
+    for d in fds:
+        os.close(d)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeFileError(f"{rel} is {_kind(st.st_mode)}, not a regular file")
+        os.set_blocking(fd, True)
+        yield fd, st
+    finally:
+        os.close(fd)
+
+
+def read_upload_bytes(upload_dir: Path, rel: str, *, limit: int) -> bytes:
+    """The whole of a small upload file, read safely; ``ValueError`` past ``limit`` bytes."""
+    with open_upload_file(upload_dir, rel) as (fd, st):
+        if st.st_size > limit:
+            raise ValueError(
+                f"{rel} is {st.st_size / 2**20:.1f} MB, over the {limit / 2**20:.0f} MB "
+                "limit for this file; upload a smaller one"
+            )
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f"{rel} grew past the {limit / 2**20:.0f} MB limit while being read")
+    return data
+
+
+def _sha256_stream(fh: Any, *, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
+    while block := fh.read(chunk):
+        h.update(block)
     return h.hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    """sha256 of a regular file; a link or special file raises :class:`UnsafeFileError`."""
+    path = Path(path)
+    with open_upload_file(path.parent, path.name) as (fd, _), os.fdopen(os.dup(fd), "rb") as fh:
+        return _sha256_stream(fh)
 
 
 def _ignored(name: str) -> bool:
     return name.startswith(("_", ".")) or TMP_MARK in name
 
 
+def scan_upload_tree(upload_dir: Path) -> tuple[list[str], list[str]]:
+    """Walk an upload without following links.
+
+    Returns the relative POSIX paths of its content files (markers and ``_*`` excluded)
+    and, separately, the paths that may not be in an upload (links, FIFOs, devices,
+    sockets), each with what it is.
+    """
+    files: list[str] = []
+    unsafe: list[str] = []
+    stack = [Path()]
+    while stack:
+        rel_dir = stack.pop()
+        with os.scandir(upload_dir / rel_dir) as it:
+            entries = sorted(it, key=lambda e: e.name)
+        for e in entries:
+            if _ignored(e.name):
+                continue
+            rel = (rel_dir / e.name).as_posix()
+            mode = e.stat(follow_symlinks=False).st_mode
+            if stat.S_ISDIR(mode):
+                stack.append(rel_dir / e.name)
+            elif stat.S_ISREG(mode):
+                files.append(rel)
+            elif stat.S_ISLNK(mode):
+                unsafe.append(f"{rel} is a symbolic link (to {os.readlink(e.path)})")
+            else:
+                unsafe.append(f"{rel} is {_kind(mode)}")
+    return sorted(files), sorted(unsafe)
+
+
 def list_upload_files(upload_dir: Path) -> list[str]:
-    """Relative POSIX paths of the upload's content files (markers and ``_*`` excluded)."""
-    out: list[str] = []
-    for dirpath, dirnames, filenames in os.walk(upload_dir):
-        dirnames[:] = sorted(d for d in dirnames if not _ignored(d))
-        rel = Path(dirpath).relative_to(upload_dir)
-        out.extend((rel / f).as_posix() for f in filenames if not _ignored(f))
-    return sorted(out)
+    """Relative POSIX paths of the upload's regular content files (markers, ``_*``,
+    links and special files excluded)."""
+    return scan_upload_tree(upload_dir)[0]
 
 
 def is_image_name(name: str) -> bool:
@@ -102,11 +234,21 @@ def _parse_manifest(text: str) -> dict[str, str]:
 
 
 def read_flight_json(path: Path) -> dict[str, Any]:
-    """Read and check ``flight.json``; raise ``ValueError`` saying what is wrong."""
+    """Read and check ``flight.json``; raise ``ValueError`` saying what is wrong.
+
+    The file is read without following links and may be at most
+    :data:`MAX_FLIGHT_JSON_BYTES`; nesting too deep for the parser is refused.
+    """
+    path = Path(path)
+    raw = read_upload_bytes(path.parent, path.name, limit=MAX_FLIGHT_JSON_BYTES)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path.name} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ValueError(
+            f"{path.name} is nested too deeply to read; it should be one flat JSON object"
+        ) from None
     if not isinstance(data, dict):
         raise ValueError(
             f"{path.name} must hold a JSON object with keys like {sorted(_FLIGHT_KEYS)}"
@@ -144,36 +286,90 @@ class Upload:
 def inspect_upload(upload_dir: Path, *, hash_files: bool = True) -> Upload:
     """Classify an upload folder as ready, incomplete (wait) or invalid (say why).
 
-    Never raises for a bad upload; the reason says what the uploader should fix.
+    Never raises for a bad upload, whatever it holds: the reason says what the uploader
+    should fix, so one upload can never stop the others from being picked up.
     """
     upload_dir = Path(upload_dir)
-    bridge, date = upload_dir.parent.name, upload_dir.name
-    base = {"path": upload_dir, "bridge": bridge, "date": date}
+    base = {"path": upload_dir, "bridge": upload_dir.parent.name, "date": upload_dir.name}
     try:
-        validate_inspection_key(bridge, date)
-    except InvalidIdError as exc:
-        return Upload(**base, state="invalid", reason=str(exc))
-    ready = upload_dir / READY_FILE
-    if not ready.is_file():
-        return Upload(**base, state="incomplete", reason=f"no {READY_FILE} file yet")
-    files = list_upload_files(upload_dir)
-    if not any(is_image_name(f) for f in files):
+        return _inspect(upload_dir, base, hash_files=hash_files)
+    except Exception as exc:  # a bad upload must never escape as an exception
+        detail = str(exc)[:300] or type(exc).__name__
         return Upload(
             **base,
             state="invalid",
-            reason=f"no images (expected {', '.join(sorted(IMAGE_SUFFIXES))} files)",
-            files=tuple(files),
+            reason=f"could not be checked ({type(exc).__name__}: {detail}); "
+            "fix or remove the offending file and write _READY again",
+        )
+
+
+def _refuse(base: dict[str, Any], reason: str, files: list[str] | None = None) -> Upload:
+    return Upload(**base, state="invalid", reason=reason, files=tuple(files or ()))
+
+
+def link_problem(upload_dir: Path) -> str | None:
+    """Why an upload folder may not be read (it or its bridge folder is a link)."""
+    for p in (upload_dir.parent, upload_dir):
+        if p.is_symlink():
+            return (
+                f"{p} is a symbolic link (to {os.readlink(p)}); uploads must be real folders "
+                "inside the landing zone: copy the files in instead of linking them"
+            )
+    return None
+
+
+def _check_side_files(upload_dir: Path, files: list[str]) -> str | None:
+    for name, (module, func) in SIDE_FILE_CHECKS.items():
+        if name not in files:
+            continue
+        try:
+            size = os.lstat(upload_dir / name).st_size
+            if size > MAX_SIDE_FILE_BYTES:
+                return (
+                    f"{name} is {size / 2**20:.1f} MB, over the "
+                    f"{MAX_SIDE_FILE_BYTES / 2**20:.0f} MB limit for it"
+                )
+            getattr(importlib.import_module(module), func)(upload_dir / name)
+        except ValueError as exc:
+            return f"{name} cannot be used: {exc}"
+    return None
+
+
+def _inspect(upload_dir: Path, base: dict[str, Any], *, hash_files: bool) -> Upload:
+    try:
+        validate_inspection_key(base["bridge"], base["date"])
+    except InvalidIdError as exc:
+        return _refuse(base, str(exc))
+    if problem := link_problem(upload_dir):
+        return _refuse(base, problem)
+    try:
+        ready_mode = os.lstat(upload_dir / READY_FILE).st_mode
+    except FileNotFoundError:
+        return Upload(**base, state="incomplete", reason=f"no {READY_FILE} file yet")
+    if not stat.S_ISREG(ready_mode):
+        return _refuse(base, f"{READY_FILE} is {_kind(ready_mode)}; write it as a plain file")
+    files, unsafe = scan_upload_tree(upload_dir)
+    if unsafe:
+        return _refuse(
+            base,
+            f"not regular files: {'; '.join(unsafe[:5])}"
+            + (f" and {len(unsafe) - 5} more" if len(unsafe) > 5 else "")
+            + ". Nothing outside the upload is read: replace links with the files "
+            "themselves and remove pipes, devices and sockets",
+            files,
+        )
+    if not any(is_image_name(f) for f in files):
+        return _refuse(
+            base, f"no images (expected {', '.join(sorted(IMAGE_SUFFIXES))} files)", files
         )
     flight: dict[str, Any] = {}
-    if FLIGHT_FILE in files:
-        try:
-            flight = read_flight_json(upload_dir / FLIGHT_FILE)
-        except ValueError as exc:
-            return Upload(**base, state="invalid", reason=str(exc), files=tuple(files))
     try:
-        manifest = _parse_manifest(ready.read_text(encoding="utf-8", errors="replace"))
-    except ValueError as exc:
-        return Upload(**base, state="invalid", reason=str(exc), files=tuple(files))
+        if FLIGHT_FILE in files:
+            flight = read_flight_json(upload_dir / FLIGHT_FILE)
+        manifest_text = read_upload_bytes(upload_dir, READY_FILE, limit=MAX_READY_BYTES)
+        manifest = _parse_manifest(manifest_text.decode("utf-8", errors="replace"))
+    except (ValueError, UnsafeFileError) as exc:
+        return _refuse(base, str(exc), files)
     if manifest:
         missing = sorted(set(manifest) - set(files))
         unlisted = sorted(set(files) - set(manifest))
@@ -183,25 +379,22 @@ def inspect_upload(upload_dir: Path, *, hash_files: bool = True) -> Upload:
                 parts.append(f"listed in {READY_FILE} but absent: {', '.join(missing[:5])}")
             if unlisted:
                 parts.append(f"present but not in {READY_FILE}: {', '.join(unlisted[:5])}")
-            return Upload(
-                **base,
-                state="invalid",
-                reason="manifest mismatch; " + "; ".join(parts),
-                files=tuple(files),
-            )
+            return _refuse(base, "manifest mismatch; " + "; ".join(parts), files)
+    if problem := _check_side_files(upload_dir, files):
+        return _refuse(base, problem, files)
     hashes: dict[str, str] = {}
     if hash_files or manifest:
         for rel in files:
-            hashes[rel] = sha256_file(upload_dir / rel)
+            with open_upload_file(upload_dir, rel) as (fd, _), os.fdopen(os.dup(fd), "rb") as fh:
+                hashes[rel] = _sha256_stream(fh)
         bad = sorted(rel for rel, digest in manifest.items() if hashes.get(rel) != digest)
         if bad:
-            return Upload(
-                **base,
-                state="invalid",
-                reason=f"manifest mismatch; sha256 differs for {', '.join(bad[:5])}"
+            return _refuse(
+                base,
+                f"manifest mismatch; sha256 differs for {', '.join(bad[:5])}"
                 + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
                 + " (partial or corrupted transfer: upload again)",
-                files=tuple(files),
+                files,
             )
     return Upload(
         **base,

@@ -40,14 +40,21 @@ def _ignored(name: str) -> bool:
     return name.startswith(("_", ".")) or TMP_MARK in name
 
 
+def _listed(entry: os.DirEntry) -> bool:
+    """Folders, and links (which are never followed: they are refused with a reason)."""
+    return not _ignored(entry.name) and (entry.is_dir(follow_symlinks=False) or entry.is_symlink())
+
+
 def upload_signature(upload_dir: Path) -> str | None:
     """A cheap fingerprint of an upload folder; ``None`` when it does not exist."""
     try:
-        d = os.stat(upload_dir)
+        d = os.lstat(upload_dir)
     except FileNotFoundError:
         return None
+    if not os.path.isdir(upload_dir) or os.path.islink(upload_dir):
+        return f"link:{d.st_mtime_ns}:{d.st_ino}"
     try:
-        r = os.stat(upload_dir / READY_FILE)
+        r = os.lstat(upload_dir / READY_FILE)
         ready = f"{r.st_mtime_ns}:{r.st_size}"
     except FileNotFoundError:
         ready = "-"
@@ -56,7 +63,7 @@ def upload_signature(upload_dir: Path) -> str | None:
 
 def _mtime(path: str) -> float:
     try:
-        return os.stat(path).st_mtime
+        return os.lstat(path).st_mtime
     except FileNotFoundError:
         return 0.0
 
@@ -95,13 +102,16 @@ class ScanState:
 def _fast_pass(root: Path, since: float) -> list[str]:
     out: list[str] = []
     with os.scandir(root) as it:
-        bridges = [e for e in it if not _ignored(e.name) and e.is_dir(follow_symlinks=False)]
+        bridges = [e for e in it if _listed(e)]
     for b in bridges:
         if b.stat(follow_symlinks=False).st_mtime <= since:
             continue
+        if b.is_symlink():
+            out.append(b.name)  # refused, never followed
+            continue
         with os.scandir(b.path) as it:
             for d in it:
-                if _ignored(d.name) or not d.is_dir(follow_symlinks=False):
+                if not _listed(d):
                     continue
                 if (
                     max(
@@ -120,24 +130,23 @@ def _sweep(root: Path, state: ScanState, budget: int, now: float) -> list[str]:
     visited = 0
     start_bridge, _, start_date = state.sweep_pos.partition("/")
     with os.scandir(root) as it:
-        bridges = sorted(
-            e.name for e in it if not _ignored(e.name) and e.is_dir(follow_symlinks=False)
-        )
+        bridges = sorted(e.name for e in it if _listed(e))
     for bridge in bridges:
         if bridge < start_bridge:
             continue
-        try:
-            with os.scandir(root / bridge) as it:
-                dates = sorted(
-                    e.name for e in it if not _ignored(e.name) and e.is_dir(follow_symlinks=False)
-                )
-        except FileNotFoundError:
-            continue
+        if os.path.islink(root / bridge):
+            dates = [""]  # the link itself is the candidate: refused, never followed
+        else:
+            try:
+                with os.scandir(root / bridge) as it:
+                    dates = sorted(e.name for e in it if _listed(e))
+            except (FileNotFoundError, NotADirectoryError):
+                continue
         for date in dates:
             if bridge == start_bridge and date <= start_date:
                 continue
-            rel = f"{bridge}/{date}"
-            path = root / bridge / date
+            rel = f"{bridge}/{date}" if date else bridge
+            path = root / rel
             changed = max(_mtime(str(path)), _mtime(str(path / READY_FILE)))
             if changed > state.prev_round_start - MARGIN_S:
                 out.append(rel)
@@ -198,6 +207,21 @@ def defer(state: ScanState, rels: list[str]) -> None:
             state.pending.append(rel)
 
 
+def _inspect_candidate(landing_root: Path, rel: str) -> Upload:
+    """:func:`inspect_upload`, or a refusal for a bridge folder that is a link."""
+    path = landing_root / rel
+    if "/" not in rel:  # a linked bridge folder: its dates are never listed
+        return Upload(
+            path=path,
+            bridge=rel,
+            date="*",
+            state="invalid",
+            reason=f"{path} is a symbolic link (to {os.readlink(path)}); bridge and upload "
+            "folders must be real folders inside the landing zone",
+        )
+    return inspect_upload(path)
+
+
 @dataclasses.dataclass(frozen=True)
 class PollResult:
     ready: list[Upload]
@@ -227,7 +251,7 @@ def poll_landing(
     for rel in todo:
         path = landing_root / rel
         sig = upload_signature(path)
-        upload = inspect_upload(path)
+        upload = _inspect_candidate(landing_root, rel)
         {"ready": ready, "invalid": invalid, "incomplete": incomplete}[upload.state].append(upload)
         state.remember(rel, sig)
         if upload.state == "incomplete":

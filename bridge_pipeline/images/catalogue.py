@@ -3,7 +3,9 @@
 Input: a ready :class:`~bridge_pipeline.core.landing.Upload`. Output (in a folder the
 caller provides, normally the store's ``flight_images`` stage folder):
 
-- ``images/``           the usable images (hard links where possible, else copies)
+- ``images/``           the usable images: read-only copies, verified against the sha256
+                        the upload was accepted with (the store never changes when the
+                        landing zone does)
 - ``excluded/``         the files left out, kept so the record loses nothing
 - ``catalogue.parquet`` one row per usable image (file, sha256, size, camera, focal
   length, capture time, GPS, DJI gimbal angles)
@@ -16,10 +18,10 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import hashlib
 import json
 import logging
 import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -28,7 +30,14 @@ import numpy as np
 import pandas as pd
 from PIL import Image, ImageOps
 
-from bridge_pipeline.core.landing import FLIGHT_FILE, Upload, is_image_name, sha256_file
+from bridge_pipeline.core.landing import (
+    FLIGHT_FILE,
+    UnsafeFileError,
+    Upload,
+    is_image_name,
+    open_upload_file,
+    sha256_file,
+)
 from bridge_pipeline.images.exif import ImageReadError, read_image_info
 
 __all__ = ["CatalogueResult", "IngestError", "build_catalogue", "ingest_upload"]
@@ -46,6 +55,8 @@ EXCLUSION_REASONS = {
     "not_an_image": "not a JPEG, PNG or TIFF image; remove it from the upload",
     "duplicate": "same content as another image of this upload",
     "different_camera": "taken with another camera than the rest of the flight",
+    "too_large": "more pixels than one image may have ($BRIDGE_PIPELINE_MAX_IMAGE_MP); "
+    "check the file",
 }
 
 
@@ -74,16 +85,25 @@ def build_catalogue(
     file_hashes: dict[str, str] | None = None,
     *,
     progress: Callable[[int, int, str], None] | None = None,
+    unreadable: dict[str, str] | None = None,
 ) -> CatalogueResult:
-    """Read every image of an upload; decide which are usable and why others are not."""
+    """Read every image of an upload; decide which are usable and why others are not.
+
+    ``unreadable`` maps files already known to be unreadable to the reason.
+    """
     file_hashes = file_hashes or {}
+    unreadable = unreadable or {}
     rows: list[dict[str, Any]] = []
-    excluded: list[dict[str, Any]] = []
+    excluded: list[dict[str, Any]] = [
+        {"file": rel, "sha256": None, "bytes": None, "reason": "unreadable", "detail": why}
+        for rel, why in unreadable.items()
+    ]
     seen: dict[str, str] = {}
-    for i, rel in enumerate(sorted(image_files)):
+    todo = sorted(f for f in image_files if f not in unreadable)
+    for i, rel in enumerate(todo):
         path = upload_dir / rel
         if progress:
-            progress(i, len(image_files), rel)
+            progress(i, len(todo), rel)
         try:
             digest = file_hashes.get(rel) or sha256_file(path)
             nbytes = path.stat().st_size
@@ -108,6 +128,10 @@ def build_catalogue(
             info = read_image_info(path)
         except ImageReadError as exc:
             excluded.append({**base, "reason": exc.reason, "detail": exc.detail})
+            continue
+        except Exception as exc:  # a malformed file must not stop the others
+            detail = f"cannot decode image ({type(exc).__name__}: {str(exc)[:200]})"
+            excluded.append({**base, "reason": "unreadable", "detail": detail})
             continue
         seen[digest] = rel
         rows.append({**base, **info.as_row()})
@@ -149,15 +173,42 @@ def build_catalogue(
     )
 
 
-def _place(src: Path, dst: Path, *, link: bool) -> None:
+def _copy_verified(upload: Upload, rel: str, dst: Path) -> str:
+    """Copy one upload file to ``dst`` (read-only) without following links; return its
+    sha256, checked against the one the upload was accepted with.
+
+    Raises
+    ------
+    IngestError
+        The file became a link or special file, or its content changed, after the upload
+        was accepted: the landing zone changed under the run.
+    OSError
+        The file cannot be read (the caller records it as unreadable).
+    """
     dst.parent.mkdir(parents=True, exist_ok=True)
-    if link:
-        try:
-            os.link(src, dst)
-            return
-        except OSError:
-            pass  # other file system or links not allowed: copy
-    shutil.copy2(src, dst)
+    h = hashlib.sha256()
+    try:
+        with open_upload_file(upload.path, rel) as (fd, st):
+            with os.fdopen(os.dup(fd), "rb") as src, open(dst, "xb") as out:
+                while block := src.read(1 << 20):
+                    h.update(block)
+                    out.write(block)
+            os.utime(dst, ns=(st.st_atime_ns, st.st_mtime_ns))
+    except UnsafeFileError as exc:
+        raise IngestError(
+            f"{upload.path}: {exc} since the upload was accepted; the landing zone changed "
+            "during the run. Fix the upload and write _READY again."
+        ) from None
+    os.chmod(dst, 0o444)
+    digest = h.hexdigest()
+    expected = upload.file_hashes.get(rel)
+    if expected and digest != expected:
+        raise IngestError(
+            f"{upload.path / rel} changed since the upload was accepted (sha256 "
+            f"{expected[:12]}... then, {digest[:12]}... now): it is being rewritten. "
+            "Write _READY again once the upload is complete; it will be processed again."
+        )
+    return digest
 
 
 def _to_rgb8(im: Image.Image) -> Image.Image:
@@ -197,7 +248,6 @@ def ingest_upload(
     upload: Upload,
     out_dir: Path,
     *,
-    link: bool = True,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> CatalogueResult:
     """Catalogue ``upload`` and place its files under ``out_dir`` (see module docstring).
@@ -209,22 +259,34 @@ def ingest_upload(
     """
     if upload.state != "ready":
         raise IngestError(f"upload {upload.path} is {upload.state}: {upload.reason}")
+    out_dir = Path(out_dir)
     images = [f for f in upload.files if is_image_name(f)]
-    result = build_catalogue(upload.path, images, upload.file_hashes, progress=progress)
+    # Copy first, then read only the copies: what is catalogued is what is stored.
+    hashes: dict[str, str] = {}
+    unreadable: dict[str, str] = {}
+    for rel in images:
+        try:
+            hashes[rel] = _copy_verified(upload, rel, out_dir / "images" / rel)
+        except OSError as exc:
+            unreadable[rel] = f"cannot read file: {exc.strerror or exc}"
+    result = build_catalogue(
+        out_dir / "images", images, hashes, progress=progress, unreadable=unreadable
+    )
     if result.n_images == 0:
         reasons = "; ".join(f"{r.file}: {r.detail}" for r in result.excluded.head(10).itertuples())
         raise IngestError(
             f"no usable image in {upload.path} ({len(images)} image files, all left out: "
             f"{reasons}). Fix the files and upload again."
         )
-    out_dir = Path(out_dir)
-    for rel in result.catalogue["file"]:
-        _place(upload.path / rel, out_dir / "images" / rel, link=link)
     for rel in result.excluded["file"]:
-        _place(upload.path / rel, out_dir / "excluded" / rel, link=link)
+        if rel in unreadable:
+            continue  # nothing could be read to keep
+        dst = out_dir / "excluded" / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(out_dir / "images" / rel, dst)
     for rel in upload.files:  # flight.json, gcps.csv and any other side files
         if not is_image_name(rel):
-            _place(upload.path / rel, out_dir / rel, link=link)
+            _copy_verified(upload, rel, out_dir / rel)
     result.catalogue.to_parquet(out_dir / CATALOGUE_FILE, index=False)
     result.excluded.to_parquet(out_dir / EXCLUDED_FILE, index=False)
     contact_sheet([out_dir / "images" / f for f in result.catalogue["file"]]).save(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import os
 import re
 import warnings
 from fractions import Fraction
@@ -18,7 +19,20 @@ from typing import Any
 
 from PIL import Image, UnidentifiedImageError
 
-__all__ = ["ImageInfo", "ImageReadError", "read_image_info"]
+__all__ = ["ImageInfo", "ImageReadError", "max_image_pixels", "read_image_info"]
+
+# The largest image a flight may hold, in megapixels. The largest survey cameras are
+# about 100 MP (11,664 x 8,750); a bigger header is a mistake or a decompression bomb
+# (a 140 KB PNG can claim 12,000^2 px and take 2 GB to decode).
+# $BRIDGE_PIPELINE_MAX_IMAGE_MP overrides it.
+DEFAULT_MAX_IMAGE_MP = 110.0
+
+
+def max_image_pixels() -> int:
+    """The pixel limit for one image (``$BRIDGE_PIPELINE_MAX_IMAGE_MP``, else 110 MP)."""
+    mp = float(os.environ.get("BRIDGE_PIPELINE_MAX_IMAGE_MP", DEFAULT_MAX_IMAGE_MP))
+    return int(mp * 1e6)
+
 
 _GPS_IFD = 0x8825
 _EXIF_IFD = 0x8769
@@ -164,6 +178,17 @@ def _focal35(
     return None
 
 
+def _check_pixels(width: int, height: int) -> None:
+    limit = max_image_pixels()
+    if width * height > limit:
+        raise ImageReadError(
+            "too_large",
+            f"{width} x {height} px ({width * height / 1e6:.0f} MP) is over the "
+            f"{limit / 1e6:.0f} MP limit for one image ($BRIDGE_PIPELINE_MAX_IMAGE_MP); "
+            "a damaged header or not a drone photo",
+        )
+
+
 def read_image_info(path: Path) -> ImageInfo:
     """Decode ``path`` and read its metadata.
 
@@ -171,7 +196,8 @@ def read_image_info(path: Path) -> ImageInfo:
     ------
     ImageReadError
         ``reason`` is one of ``unreadable`` (I/O error), ``not_an_image``,
-        ``truncated`` (includes empty files: a partial upload).
+        ``truncated`` (includes empty files: a partial upload), ``too_large`` (more
+        pixels than :func:`max_image_pixels`; only the header is read).
     """
     path = Path(path)
     try:
@@ -185,13 +211,18 @@ def read_image_info(path: Path) -> ImageInfo:
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             with Image.open(path) as im:
                 width, height, mode = im.width, im.height, im.mode
+                _check_pixels(width, height)
                 exif = im.getexif()
                 xmp = _xmp(im)
                 if im.format == "JPEG":
                     im.draft(im.mode, (max(1, width // 8), max(1, height // 8)))
                 im.load()
+    except ImageReadError:
+        raise
     except UnidentifiedImageError:
         raise ImageReadError("not_an_image", "not a JPEG, PNG or TIFF image") from None
+    except Image.DecompressionBombError as exc:
+        raise ImageReadError("too_large", f"image too large to decode safely: {exc}") from None
     except (OSError, SyntaxError, ValueError) as exc:
         msg = str(exc)
         reason = (

@@ -12,7 +12,10 @@ from bridge_pipeline.core.ids import (
 TODAY = dt.date(2026, 12, 14)
 
 
-@pytest.mark.parametrize("bridge", ["BR-0042", "a", "x" * 64, "09_NDDOT.1234", "A.b-c_d", "-lead"])
+@pytest.mark.parametrize(
+    "bridge",
+    ["BR-0042", "a", "x" * 64, "09_NDDOT.1234", "A.b-c_d", "-lead", "CONWAY-1", "COM10", "B_"],
+)
 def test_valid_bridge_ids(bridge):
     assert validate_bridge_id(bridge) == bridge
 
@@ -31,6 +34,15 @@ def test_valid_bridge_ids(bridge):
         "brück",
         "a[1]",
         "tab\t",
+        "_hidden",
+        "_",
+        "BR-1.",
+        "a.",
+        "CON",
+        "nul",
+        "NUL.1",
+        "Com1",
+        "lpt9.txt",
         None,
         42,
     ],
