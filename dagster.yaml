@@ -7,9 +7,11 @@ storage:
     base_dir:
       env: DAGSTER_HOME
 
-# Runs wait in a queue; at most two at once on a small machine, and at most one run that
+# Runs wait in a queue; at most two at once on a small machine, at most one run that
 # includes a heavy reconstruction stage (sparse or dense: such runs carry the run tag
-# bridge_pipeline/heavy, see orchestration/jobs.py) per instance.
+# bridge_pipeline/heavy, see orchestration/jobs.py) per instance, and at most one run per
+# inspection (every run carries bridge_pipeline/inspection = <bridge>/<date>), so a
+# sensor run and a backfill or re-run of the same inspection never overlap.
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator
@@ -17,6 +19,10 @@ run_coordinator:
     max_concurrent_runs: 2
     tag_concurrency_limits:
       - key: bridge_pipeline/heavy
+        limit: 1
+      - key: bridge_pipeline/inspection
+        value:
+          applyLimitPerUniqueValue: true
         limit: 1
 
 run_launcher:

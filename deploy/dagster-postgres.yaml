@@ -30,7 +30,8 @@ storage:
 # Runs wait in a queue that the daemon drains (`dagster-daemon run`; `dagster dev`
 # starts one). At most four runs at once; at most one run tagged bridge_pipeline/heavy
 # (sparse and dense reconstruction use every core and much memory), and at most one run
-# tagged bridge_pipeline/gpu (stages that need the accelerator; one card per host).
+# tagged bridge_pipeline/gpu (stages that need the accelerator; one card per host), and
+# at most one run per inspection (bridge_pipeline/inspection = <bridge>/<date>).
 # Other runs pass the heavy/GPU ones in the queue while those wait.
 run_coordinator:
   module: dagster.core.run_coordinator
@@ -41,6 +42,10 @@ run_coordinator:
       - key: bridge_pipeline/heavy
         limit: 1
       - key: bridge_pipeline/gpu
+        limit: 1
+      - key: bridge_pipeline/inspection
+        value:
+          applyLimitPerUniqueValue: true
         limit: 1
 
 run_launcher:

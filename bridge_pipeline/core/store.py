@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import datetime as dt
 import errno
+import fcntl
 import os
 import shutil
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -27,8 +30,10 @@ __all__ = [
     "ArtifactStore",
     "InspectionKey",
     "LocalArtifactStore",
+    "StoreBusyError",
     "StoreError",
     "default_store_root",
+    "hold_lock",
 ]
 
 COMPLETE_MARK = "_COMPLETE"
@@ -49,6 +54,44 @@ _WRITE_ERRORS = {
 
 class StoreError(RuntimeError):
     """The store cannot take a stage's output (disk full, read-only, no permission)."""
+
+
+class StoreBusyError(StoreError):
+    """Another process is writing the same stage, or processing the same inspection."""
+
+
+@contextlib.contextmanager
+def hold_lock(path: Path, what: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` (created if missing) or raise at once.
+
+    The holder writes its pid, host and start time into the file, so a refusal says who
+    holds it. The kernel drops the lock when the holder's process ends, killed or not,
+    so a crash never leaves a stale lock behind. (``flock`` is per host on NFS clients
+    older than Linux 2.6.12; on a shared store across hosts, run one daemon.)
+
+    Raises
+    ------
+    StoreBusyError
+        Another process holds the lock; ``what`` names what is busy.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", errors="replace").strip()
+            raise StoreBusyError(
+                f"{what} is busy: another run holds it ({holder or 'holder unknown'}). Wait "
+                "for that run to finish, or cancel it in the Dagster UI, then run this again. "
+                "Nothing was changed."
+            ) from None
+        os.ftruncate(fd, 0)
+        stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def default_store_root() -> Path:
@@ -106,6 +149,16 @@ class LocalArtifactStore:
     def has_stage(self, key: InspectionKey, stage: str) -> bool:
         return (self.stage_dir(key, stage) / COMPLETE_MARK).is_file()
 
+    def inspection_lock(self, key: InspectionKey) -> contextlib.AbstractContextManager[None]:
+        """Hold the inspection for one run (``bridge-pipeline process``, a backfill step);
+        a second one is refused at once with :class:`StoreBusyError`."""
+        return hold_lock(self._lock_path(key, "_inspection"), f"inspection {key}")
+
+    def _lock_path(self, key: InspectionKey, name: str) -> Path:
+        # Outside the inspection folders, so an archived inspection holds only its stages
+        # (bridge ids never start with '.').
+        return self.root / ".locks" / key.bridge / key.date / f"{name}.lock"
+
     def previous_inspection(
         self, key: InspectionKey, stages: tuple[str, ...] = ()
     ) -> InspectionKey | None:
@@ -139,15 +192,21 @@ class LocalArtifactStore:
             The store cannot be written (full, read-only, no permission, a file in the
             way), before the stage starts or while it writes; nothing of the stage is
             kept and the previous complete output, if any, stays.
+        StoreBusyError
+            Another process is writing the same stage of the same inspection (a
+            ``StoreError``); nothing is touched.
         """
         final = self.stage_dir(key, stage)
         try:
             final.parent.mkdir(parents=True, exist_ok=True)
-            self._check_free_space(final.parent, key, stage)
-            self._clean_partials(final)
-            with atomic_dir(final) as tmp:
-                yield tmp
-                (tmp / COMPLETE_MARK).write_text("", encoding="utf-8")
+            # One writer per stage: without it a second run's cleanup of partial folders
+            # would delete the first run's folder in progress.
+            with hold_lock(self._lock_path(key, stage), f"stage {stage!r} of {key}"):
+                self._check_free_space(final.parent, key, stage)
+                self._clean_partials(final)
+                with atomic_dir(final) as tmp:
+                    yield tmp
+                    (tmp / COMPLETE_MARK).write_text("", encoding="utf-8")
         except OSError as exc:
             if exc.errno not in _WRITE_ERRORS:
                 raise

@@ -23,7 +23,12 @@ from pathlib import Path
 
 from bridge_pipeline.core.ids import InvalidIdError, validate_bridge_id, validate_inspection_date
 from bridge_pipeline.core.landing import READY_FILE, default_landing_root, iter_upload_dirs
-from bridge_pipeline.core.store import InspectionKey, default_store_root
+from bridge_pipeline.core.store import (
+    InspectionKey,
+    LocalArtifactStore,
+    StoreBusyError,
+    default_store_root,
+)
 
 __all__ = ["BackfillPlan", "Scope", "plan_backfill", "register", "run_backfill"]
 
@@ -148,14 +153,18 @@ def run_backfill(
     progress: bool = True,
     tags: dict[str, str] | None = None,
 ) -> list[tuple[Step, bool, str]]:
-    """Run each step of ``plan`` in this process (one run each). Returns (step, ok, run id)."""
-    from dagster import AssetKey
+    """Run each step of ``plan`` in this process (one run each). Returns (step, ok, run id).
+
+    Each step holds its inspection's lock (:meth:`LocalArtifactStore.inspection_lock`): an
+    inspection another process is running is skipped with the reason, not run twice.
+    """
     from tqdm import tqdm
 
-    from bridge_pipeline.orchestration.jobs import run_tags_for
-    from bridge_pipeline.orchestration.partitions import partition_key, register_inspection
+    from bridge_pipeline.orchestration.partitions import inspection_tags, register_inspection
     from bridge_pipeline.orchestration.runs import process_tags
 
+    resource = (defs.resources or {}).get("store")
+    store = resource.get() if resource is not None else LocalArtifactStore(default_store_root())
     job = defs.resolve_job_def("inspection_job")
     assets_job = defs.resolve_implicit_global_asset_job_def()
     graph = defs.resolve_asset_graph()
@@ -164,28 +173,48 @@ def run_backfill(
     for step in bar:
         bar.set_postfix_str(str(step.key))
         register_inspection(instance, step.key.bridge, step.key.date)
-        run_tags = {"bridge_pipeline/source": "backfill", **process_tags(), **(tags or {})}
-        if step.whole:
-            result = job.execute_in_process(
-                partition_key=partition_key(step.key),
-                instance=instance,
-                tags=run_tags,
-                raise_on_error=False,
-            )
-        else:
-            keys = [AssetKey(a) for a in step.assets]
-            result = assets_job.execute_in_process(
-                partition_key=partition_key(step.key),
-                instance=instance,
-                asset_selection=keys,
-                tags={**run_tags_for(graph, keys), **run_tags},
-                raise_on_error=False,
-            )
+        run_tags = {
+            **inspection_tags(step.key),
+            "bridge_pipeline/source": "backfill",
+            **process_tags(),
+            **(tags or {}),
+        }
+        try:
+            with store.inspection_lock(step.key):
+                result = _run_step(step, job, assets_job, graph, instance, run_tags)
+        except StoreBusyError as exc:
+            bar.write(f"{step.key}: skipped, {exc}")
+            results.append((step, False, ""))
+            continue
         results.append((step, result.success, result.run_id))
         if not result.success:
             bar.write(f"{step.key}: FAILED (run {result.run_id}; see its log in the UI)")
     bar.close()
     return results
+
+
+def _run_step(step: Step, job, assets_job, graph, instance, run_tags: dict[str, str]):
+    """One inspection's run: every stage, or just its stale assets."""
+    from dagster import AssetKey
+
+    from bridge_pipeline.orchestration.jobs import run_tags_for
+    from bridge_pipeline.orchestration.partitions import partition_key
+
+    if step.whole:
+        return job.execute_in_process(
+            partition_key=partition_key(step.key),
+            instance=instance,
+            tags=run_tags,
+            raise_on_error=False,
+        )
+    keys = [AssetKey(a) for a in step.assets]
+    return assets_job.execute_in_process(
+        partition_key=partition_key(step.key),
+        instance=instance,
+        asset_selection=keys,
+        tags={**run_tags_for(graph, keys), **run_tags},
+        raise_on_error=False,
+    )
 
 
 # ---------------------------------------------------------------------------- CLI

@@ -15,8 +15,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from bridge_pipeline.core.landing import inspect_upload
-from bridge_pipeline.core.store import default_store_root
+from bridge_pipeline.core.landing import default_landing_root, inspect_upload
+from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore, default_store_root
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +62,69 @@ def _instance():
     return instance
 
 
+_ACTIVE = ("QUEUED", "NOT_STARTED", "STARTING", "STARTED", "CANCELING")
+
+
+def active_runs(instance, key: InspectionKey) -> list:
+    """Runs of ``key`` on the instance that are queued or running (any launcher)."""
+    from dagster import DagsterRunStatus, RunsFilter
+
+    return list(
+        instance.get_runs(
+            filters=RunsFilter(
+                statuses=[DagsterRunStatus[s] for s in _ACTIVE],
+                tags={
+                    "dagster/partition/bridge": key.bridge,
+                    "dagster/partition/inspection_date": key.date,
+                },
+            )
+        )
+    )
+
+
+def step_error_text(err) -> str:
+    """What went wrong in a failed step, for an operator: the underlying error (not
+    Dagster's "Error occurred while executing op") and what to do about it."""
+    if err is None:
+        return "see the run log"
+    chain = [err]
+    while chain[-1].cause is not None or chain[-1].context is not None:
+        chain.append(chain[-1].cause or chain[-1].context)
+    inner = next((e for e in reversed(chain) if not e.cls_name.startswith("Dagster")), chain[-1])
+    message = inner.message.strip()
+    if inner.cls_name in ("Failure", "StoreError", "StoreBusyError"):
+        return message  # written for the operator, with what to do
+    return f"{message}\n    what to do: {_hint(inner.cls_name, message)}"
+
+
+def _hint(cls_name: str, message: str) -> str:
+    text = message.lower()
+    if "no space left" in text or "disk quota" in text:
+        return "free space in the store ($BRIDGE_PIPELINE_STORE) and run the command again"
+    if "read-only file system" in text or "permission denied" in text:
+        return "make the store ($BRIDGE_PIPELINE_STORE) writable and run the command again"
+    if cls_name == "MemoryError" or "cannot allocate memory" in text:
+        return "the machine ran out of memory: run one inspection at a time or use a larger one"
+    return (
+        "this is not a known upload problem; the traceback is in the run's log in the "
+        "Dagster UI (`make ui`). Run the command again with -v to see it here"
+    )
+
+
 def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance=None) -> dict:
-    """Run every stage for one upload; return a summary (run id, success, store folder)."""
+    """Run every stage for one upload; return a summary (run id, success, store folder).
+
+    Raises
+    ------
+    ValueError
+        The upload is not ready, or a run of the same inspection is already queued or
+        running on the instance.
+    StoreBusyError
+        Another ``bridge-pipeline`` process holds the same inspection.
+    """
     from bridge_pipeline.definitions import build_definitions
-    from bridge_pipeline.orchestration.partitions import partition_key, register_inspection
-    from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
-    from bridge_pipeline.orchestration.runs import process_tags, reap_dead_runs
+    from bridge_pipeline.orchestration.partitions import register_inspection
+    from bridge_pipeline.orchestration.runs import reap_dead_runs
 
     upload_dir = Path(upload_dir).absolute()
     upload = inspect_upload(upload_dir)
@@ -82,6 +139,23 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     else:
         key = register_inspection(instance, upload.bridge, upload.date)
     store_root = Path(store_root or default_store_root()).absolute()
+    busy = active_runs(instance, key)
+    if busy:
+        raise ValueError(
+            f"inspection {key} already has a run in progress ({busy[0].run_id}, "
+            f"{busy[0].status.value}); wait for it to finish or cancel it in the Dagster UI, "
+            "then run this again"
+        )
+    with LocalArtifactStore(store_root).inspection_lock(key):
+        return _execute(upload, key, store_root, instance, build_definitions)
+
+
+def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict:
+    from bridge_pipeline.orchestration.partitions import inspection_tags, partition_key
+    from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
+    from bridge_pipeline.orchestration.runs import process_tags
+
+    upload_dir = upload.path
     defs = build_definitions(
         {
             "landing": LandingZone(root=str(upload_dir.parent.parent)),
@@ -97,6 +171,7 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
         instance=instance,
         run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}},
         tags={
+            **inspection_tags(key),
             "bridge_pipeline/upload_hash": upload.content_hash,
             "bridge_pipeline/source": "cli",
             **process_tags(),
@@ -110,7 +185,7 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     failures = [e for e in result.all_events if e.event_type_value == "STEP_FAILURE"]
     for e in failures:
         err = e.step_failure_data.error if e.step_failure_data else None
-        print(f"  error in {e.step_key}: {err.message.strip() if err else 'see the run log'}")
+        print(f"  error in {e.step_key}: {step_error_text(err)}")
     return {
         "run_id": result.run_id,
         "success": result.success,
@@ -120,7 +195,21 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     }
 
 
+def _check_in_landing(upload: Path, anywhere: bool) -> None:
+    landing = default_landing_root()
+    if anywhere or os.path.realpath(upload.absolute().parent.parent) == os.path.realpath(landing):
+        return
+    raise ValueError(
+        f"{upload} is not an upload folder of the landing zone {landing} "
+        "($BRIDGE_PIPELINE_LANDING): the sensor never sees it and a later change to it is "
+        "not tracked. Move it to <landing>/<bridge_id>/<YYYY-MM-DD>/, point "
+        "BRIDGE_PIPELINE_LANDING at its landing zone, or pass --anywhere to process it "
+        "where it is"
+    )
+
+
 def _cmd_process(args: argparse.Namespace) -> int:
+    _check_in_landing(Path(args.upload), args.anywhere)
     summary = process_upload(Path(args.upload), store_root=args.store)
     state = "done" if summary["success"] else "FAILED"
     print(f"{summary['inspection']}: {state} in {summary['seconds']} s (run {summary['run_id']})")
@@ -195,6 +284,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         help="artefact store root (default $BRIDGE_PIPELINE_STORE or data/store)",
+    )
+    p.add_argument(
+        "--anywhere",
+        action="store_true",
+        help="process an upload folder outside the landing zone ($BRIDGE_PIPELINE_LANDING)",
     )
     p.set_defaults(func=_cmd_process)
     _register_demo(sub)

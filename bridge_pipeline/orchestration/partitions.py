@@ -21,10 +21,12 @@ from bridge_pipeline.core.store import InspectionKey
 __all__ = [
     "BRIDGE_DIM",
     "DATE_DIM",
+    "INSPECTION_TAG",
     "bridge_partitions",
     "date_partitions",
     "inspection_key",
     "inspection_partitions",
+    "inspection_tags",
     "partition_key",
     "register_inspection",
 ]
@@ -37,6 +39,20 @@ date_partitions = DynamicPartitionsDefinition(name=DATE_DIM)
 inspection_partitions = MultiPartitionsDefinition(
     {BRIDGE_DIM: bridge_partitions, DATE_DIM: date_partitions}
 )
+
+
+# Every run of an inspection carries it: the run queue (dagster.yaml) runs at most one run
+# per value at a time, and `bridge-pipeline process` refuses while one is in progress.
+INSPECTION_TAG = "bridge_pipeline/inspection"
+
+
+def inspection_tags(key: InspectionKey) -> dict[str, str]:
+    """Run tags naming the inspection a run is for (the run queue limits them per value)."""
+    return {
+        "bridge_pipeline/bridge": key.bridge,
+        "bridge_pipeline/date": key.date,
+        INSPECTION_TAG: str(key),
+    }
 
 
 def partition_key(key: InspectionKey) -> MultiPartitionKey:

@@ -33,6 +33,7 @@ from bridge_pipeline.orchestration.partitions import (
     DATE_DIM,
     bridge_partitions,
     date_partitions,
+    inspection_tags,
     missing_partition_keys,
     partition_key,
 )
@@ -65,8 +66,7 @@ def flight_upload_sensor(context: SensorEvaluationContext, landing: LandingZone)
                 partition_key=partition_key(key),
                 run_key=upload.run_key,
                 tags={
-                    "bridge_pipeline/bridge": key.bridge,
-                    "bridge_pipeline/date": key.date,
+                    **inspection_tags(key),
                     "bridge_pipeline/upload_hash": upload.content_hash,
                 },
             )
@@ -127,8 +127,7 @@ def stale_rerun_sensor(context: SensorEvaluationContext, store: StoreResource) -
             asset_selection=s.asset_keys,
             run_key=s.run_key,
             tags={
-                "bridge_pipeline/bridge": s.key.bridge,
-                "bridge_pipeline/date": s.key.date,
+                **inspection_tags(s.key),
                 "bridge_pipeline/source": "stale_rerun_sensor",
                 **run_tags_for(graph, s.asset_keys),
             },

@@ -260,6 +260,13 @@ def test_helm_run_queue_matches_the_local_instance():
         t["key"]: t["limit"] for t in local["run_coordinator"]["config"]["tag_concurrency_limits"]
     }
     assert limits["bridge_pipeline/heavy"] == local_limits["bridge_pipeline/heavy"] == 1
+    assert limits["bridge_pipeline/inspection"] == local_limits["bridge_pipeline/inspection"] == 1
+    (per_inspection,) = [
+        t
+        for t in queue["config"]["queuedRunCoordinator"]["tagConcurrencyLimits"]
+        if t["key"] == "bridge_pipeline/inspection"
+    ]
+    assert per_inspection["value"] == {"applyLimitPerUniqueValue": True}
     # Dagster refuses the chart's concurrency pools/runs next to run-coordinator limits
     assert values["concurrency"]["enabled"] is False
     assert values["additionalInstanceConfig"]["concurrency"]["default_op_concurrency_limit"] >= 1

@@ -101,6 +101,18 @@ def test_yaml_agrees_with_local_instance():
 
     assert limits(prod)["bridge_pipeline/heavy"] == limits(local)["bridge_pipeline/heavy"] == 1
     assert limits(prod)["bridge_pipeline/gpu"] == 1
+    # one run per inspection at a time, in both
+    for cfg in (prod, local):
+        (per_inspection,) = [
+            t
+            for t in cfg["run_coordinator"]["config"]["tag_concurrency_limits"]
+            if t["key"] == "bridge_pipeline/inspection"
+        ]
+        assert per_inspection == {
+            "key": "bridge_pipeline/inspection",
+            "value": {"applyLimitPerUniqueValue": True},
+            "limit": 1,
+        }
     assert prod["run_coordinator"]["config"]["max_concurrent_runs"] >= 1
 
 
@@ -266,6 +278,7 @@ def test_two_instances_share_one_database(pg_home):
         assert {(t["key"], t["limit"]) for t in queue.tag_concurrency_limits} == {
             ("bridge_pipeline/heavy", 1),
             ("bridge_pipeline/gpu", 1),
+            ("bridge_pipeline/inspection", 1),
         }
         assert type(daemon.run_coordinator).__name__ == "QueuedRunCoordinator"
 

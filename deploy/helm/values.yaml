@@ -147,6 +147,11 @@ dagsterDaemon:
         tagConcurrencyLimits:
           - key: bridge_pipeline/heavy
             limit: 1
+          # one run per inspection at a time (every run carries this tag)
+          - key: bridge_pipeline/inspection
+            value:
+              applyLimitPerUniqueValue: true
+            limit: 1
   runMonitoring:
     enabled: true
     # Pulling the ~2.5 GB image onto a fresh (autoscaled, GPU) node takes minutes.
