@@ -11,9 +11,13 @@ inspections that have data; one run per stale inspection with just its stale ass
 import json
 
 from dagster import (
+    AssetKey,
+    AssetRecordsFilter,
     AssetSelection,
+    DagsterRunStatus,
     DefaultSensorStatus,
     RunRequest,
+    RunsFilter,
     SensorEvaluationContext,
     SensorResult,
     sensor,
@@ -21,6 +25,9 @@ from dagster import (
 
 from bridge_pipeline.core.scan import ScanState, poll_landing
 from bridge_pipeline.core.store import InspectionKey
+from bridge_pipeline.orchestration.assets.flight_images import (
+    CODE_VERSION as FLIGHT_IMAGES_CODE_VERSION,
+)
 from bridge_pipeline.orchestration.jobs import (
     input_checks,
     inspection_job,
@@ -41,6 +48,49 @@ from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.staleness import scan_stale
 
 MAX_RUNS_PER_TICK = 20
+UPLOAD_HASH_TAG = "bridge_pipeline/upload_hash"
+_GOING = [
+    DagsterRunStatus.QUEUED,
+    DagsterRunStatus.NOT_STARTED,
+    DagsterRunStatus.STARTING,
+    DagsterRunStatus.STARTED,
+]
+
+
+def already_ingested(instance, key: InspectionKey, content_hash: str) -> str | None:
+    """Why there is nothing to run for this upload content, or None.
+
+    ``flight_images`` of the inspection was materialized from exactly this content (by
+    `bridge-pipeline process`, a backfill or an earlier run), or a run of it is queued or
+    in progress. Run keys only deduplicate the sensor's own requests: without this, a new
+    daemon's first tick re-ran every upload the command line had processed. What is stale
+    downstream is the stale-rerun sensor's to run.
+    """
+    from bridge_pipeline.orchestration.staleness import ingest_data_version
+
+    records = instance.fetch_materializations(
+        AssetRecordsFilter(
+            asset_key=AssetKey("flight_images"), asset_partitions=[str(partition_key(key))]
+        ),
+        limit=1,
+    ).records
+    if records:
+        mat = records[0].asset_materialization
+        version = (mat.tags or {}).get("dagster/data_version", "") if mat else ""
+        if version == ingest_data_version(content_hash, FLIGHT_IMAGES_CODE_VERSION):
+            return f"ingested by run {records[0].run_id}"
+    going = instance.get_runs(
+        filters=RunsFilter(
+            statuses=_GOING,
+            tags={
+                UPLOAD_HASH_TAG: content_hash,
+                "dagster/partition/bridge": key.bridge,
+                "dagster/partition/inspection_date": key.date,
+            },
+        ),
+        limit=1,
+    )
+    return f"run {going[0].run_id} is processing it" if going else None
 
 
 @sensor(
@@ -57,8 +107,13 @@ def flight_upload_sensor(context: SensorEvaluationContext, landing: LandingZone)
 
     new_keys: dict[str, set[str]] = {BRIDGE_DIM: set(), DATE_DIM: set()}
     run_requests = []
+    already: list[str] = []
     for upload in poll.ready:
         key = InspectionKey(upload.bridge, upload.date)
+        if why := already_ingested(context.instance, key, upload.content_hash):
+            already.append(f"{key} ({why})")
+            context.log.info(f"upload {key} unchanged: {why}; nothing to run")
+            continue
         for dim, keys in missing_partition_keys(context.instance, key.bridge, key.date).items():
             new_keys[dim].update(keys)
         run_requests.append(
@@ -67,7 +122,7 @@ def flight_upload_sensor(context: SensorEvaluationContext, landing: LandingZone)
                 run_key=upload.run_key,
                 tags={
                     **inspection_tags(key),
-                    "bridge_pipeline/upload_hash": upload.content_hash,
+                    UPLOAD_HASH_TAG: upload.content_hash,
                 },
             )
         )
@@ -92,6 +147,8 @@ def flight_upload_sensor(context: SensorEvaluationContext, landing: LandingZone)
             )
         if poll.incomplete:
             parts.append(f"{len(poll.incomplete)} upload(s) still incomplete (no _READY)")
+        if already:
+            parts.append("already processed with the same content: " + ", ".join(already[:5]))
         skip = " | ".join(parts) or "no new or changed uploads"
     return SensorResult(
         run_requests=run_requests,

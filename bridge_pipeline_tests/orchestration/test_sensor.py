@@ -1,6 +1,7 @@
 import json
 import time
 
+import pytest
 from dagster import build_sensor_context
 
 from bridge_pipeline.core.landing import write_ready
@@ -75,3 +76,29 @@ def test_bad_id_and_manifest_mismatch_are_refused_and_not_registered(instance, t
         and "DJI_0001.JPG" in res.skip_reason.skip_message
     )
     assert instance.get_dynamic_partitions("bridge") == []
+
+
+@pytest.mark.slow
+def test_an_upload_the_command_line_processed_is_not_run_again(
+    instance, tmp_path, monkeypatch, capsys
+):
+    # `make demo` then `make ui`: the daemon's first tick saw both uploads as new and
+    # re-ran them from scratch.
+    from bridge_pipeline.cli import main
+
+    monkeypatch.setenv("BRIDGE_PIPELINE_LANDING", str(tmp_path))
+    up = make_upload(tmp_path, "BR-7", "2026-05-01", n_images=1)
+    main(["process", str(up), "--store", str(tmp_path / "store")])  # sparse fails: 1 photo
+    capsys.readouterr()
+    (run,) = instance.get_runs()
+    res = _tick(instance, tmp_path)
+    assert res.run_requests == []
+    assert (
+        f"already processed with the same content: BR-7/2026-05-01 (ingested by run "
+        f"{run.run_id})" in res.skip_reason.skip_message
+    )
+    # Changed content runs.
+    write_jpeg(up / "DJI_0009.JPG", seed=9)
+    write_ready(up)
+    res = _tick(instance, tmp_path, res.cursor)
+    assert len(res.run_requests) == 1

@@ -133,11 +133,9 @@ def test_new_flight_runs_that_inspection_only(world, instance):
         instance=instance, resources={"landing": LandingZone(root=str(landing))}
     )
     result = flight_upload_sensor(ctx)
-    assert [r.partition_key.keys_by_dimension["bridge"] for r in result.run_requests] == [
-        "BR-1",
-        "BR-2",
-        "BR-3",
-    ]  # a fresh cursor sees all three uploads; Dagster drops the two known run keys
+    # A fresh cursor sees all three uploads; the two already ingested with the same
+    # content are not requested again.
+    assert [r.partition_key.keys_by_dimension["bridge"] for r in result.run_requests] == ["BR-3"]
     plan = plan_backfill(instance, stand_in(), landing, Scope())
     assert [(str(s.key), s.whole) for s in plan.steps] == [("BR-3/2026-04-02", True)]
     assert plan.up_to_date == 2
