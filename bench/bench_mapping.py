@@ -371,6 +371,7 @@ def score(
         "found": len(assign) / max(len(truth), 1),
         "mapped": len(mapped),
         "on_truth": len(assigned_to),
+        "precision": len(assigned_to) / len(mapped) if len(mapped) else math.nan,
         "centroid_mm": 1000 * med(cen_err),
         "centroid_p90": 1000 * p90(cen_err),
         "vis_centroid_mm": 1000 * med(vis_cen),
@@ -611,6 +612,10 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="zbuffer,nearest")
     ap.add_argument("--detector", action="store_true", help="also rows with detector masks")
     ap.add_argument(
+        "--widths", default="mask,photometric",
+        help="width methods of the z-buffer rows (mask, photometric; gauged rows follow --gauges)",
+    )  # fmt: skip
+    ap.add_argument(
         "--gauges", type=int, default=5,
         help="cracks read on site per date to calibrate photometric widths (0: no such row); "
         "width figures of every row leave them out",
@@ -673,7 +678,12 @@ def main(argv=None) -> int:
 
                     process_images(sorted(up.glob("*.JPG")), ddir, workers=2)
             runs = [(m, "mask") for m in args.methods.split(",")]
-            runs.insert(1, ("zbuffer", "photometric"))
+            if "mask" not in args.widths.split(","):
+                runs = [r for r in runs if r[0] != "zbuffer"]
+            if "photometric" in args.widths.split(","):
+                runs.insert(
+                    1 if runs and runs[0][0] == "zbuffer" else 0, ("zbuffer", "photometric")
+                )
             # One calibrated row per draw of read cracks (the first draw's cracks are also
             # left out of the other rows' width figures).
             draws: dict[str, tuple[Path, frozenset]] = {}
@@ -713,6 +723,13 @@ def main(argv=None) -> int:
                     print_table(rows[-1:])
                     continue
                 figs, lens = score(res.defects, truth, scenes, gauged)
+                cands = pd.read_parquet(out / "candidates.parquet")
+                figs["candidates"] = len(cands)
+                if len(cands):  # what the confirmation cost in recall
+                    both = pd.concat([res.defects, cands], ignore_index=True)
+                    figs["found_with_candidates"] = score(both, truth, scenes, gauged)[0]["found"]
+                else:
+                    figs["found_with_candidates"] = figs["found"]
                 if widths in draws:
                     cal = res.summary["width_calibration"]
                     figs.update(cal_model=cal["model"], per_gsd_from=cal.get("per_gsd_source"),

@@ -3,7 +3,7 @@ stage package is imported to read them)."""
 
 from __future__ import annotations
 
-__all__ = ["DEFECTS3D_COLUMNS"]
+__all__ = ["CANDIDATES_COLUMNS", "DEFECTS3D_COLUMNS"]
 
 # mapped_defects/defects3d.parquet, one row per physical defect (docs/mapping.md)
 DEFECTS3D_COLUMNS = (
@@ -14,4 +14,9 @@ DEFECTS3D_COLUMNS = (
     "box_extent_u_m", "box_extent_v_m", "length_m", "max_width_mm", "mean_width_mm",
     "area_m2", "polyline_local_m", "n_views", "length_views", "images", "best_image",
     "best_image_defect_id", "gsd_mm", "width_gsd_mm", "score",
+    "views_looking", "views_detecting",
 )  # fmt: skip
+
+# mapped_defects/candidates.parquet: defects not confirmed across views (not in the
+# record), the same columns and why each is a candidate
+CANDIDATES_COLUMNS = (*DEFECTS3D_COLUMNS, "confirm_reason")

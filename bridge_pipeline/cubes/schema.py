@@ -132,6 +132,8 @@ _DEFECTS3D_OPTIONAL = (
     "gsd_mm",
     "width_gsd_mm",
     "score",
+    "views_looking",
+    "views_detecting",
 )
 DEFECTS3D_REQUIRED: tuple[str, ...] = tuple(
     c for c in DEFECTS3D_COLUMNS if c not in _DEFECTS3D_OPTIONAL

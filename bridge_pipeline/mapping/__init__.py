@@ -5,6 +5,7 @@ Pure domain code (no Dagster). ``run_mapping`` is the stage entry point.
 """
 
 from bridge_pipeline.mapping.config import CODE_VERSION, MAPPING_PRESETS, MappingConfig
+from bridge_pipeline.mapping.confirm import Support, confirm_defects
 from bridge_pipeline.mapping.gauges import (
     GAUGES_FILE,
     GaugeError,
@@ -26,17 +27,20 @@ from bridge_pipeline.mapping.project import (
     views_from_reconstruction,
 )
 from bridge_pipeline.mapping.stage import (
+    CANDIDATES_FILE,
     DEFECTS3D_COLUMNS,
     DEFECTS3D_FILE,
     MappingError,
     MappingResult,
     defects3d_table,
     load_cloud,
+    read_candidates,
     read_defects3d,
     run_mapping,
 )
 
 __all__ = [
+    "CANDIDATES_FILE",
     "CODE_VERSION",
     "DEFECTS3D_COLUMNS",
     "DEFECTS3D_FILE",
@@ -51,8 +55,10 @@ __all__ = [
     "MappingError",
     "MappingResult",
     "Observation",
+    "Support",
     "WidthCalibration",
     "calibrate_defects",
+    "confirm_defects",
     "defects3d_table",
     "fit_plane",
     "fit_width_calibration",
@@ -62,6 +68,7 @@ __all__ = [
     "merge_observations",
     "observe_image",
     "project_cloud",
+    "read_candidates",
     "read_crack_gauges",
     "read_defects3d",
     "run_mapping",

@@ -14,7 +14,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "MAPPING_METHODS", "MAPPING_PRESETS", "MappingConfig"]
 
 # Bump when a change of code (not of parameters) changes the mapped defects.
-CODE_VERSION = "mapping-12"
+CODE_VERSION = "mapping-13"
 
 MAPPING_METHODS = ("zbuffer", "nearest")
 
@@ -94,6 +94,23 @@ class MappingConfig(HashedConfig):
     border_px : int
         An observation within this many pixels of the photo's edge is ``truncated``: it is
         used for position but not for length or area when a complete view exists.
+    confirm_min_views : int
+        A defect enters the record only when at least this many photos detect it
+        (:mod:`bridge_pipeline.mapping.confirm`); the others are candidates. 1 turns the
+        confirmation off.
+    confirm_min_share : float
+        ... and when those are at least this share of the photos that see its spot at
+        adequate resolution.
+    confirm_min_width_gsd : float
+        A photo resolves a crack when the crack's widest point spans at least this many
+        of its pixels (the ground sampling distance on the spot).
+    confirm_min_area_px : float
+        A photo resolves an area defect when the defect covers at least this many pixels.
+    confirm_radius_mm : float
+        A photo's mask marks a defect when it has a defect pixel this close (on the
+        surface, at least 3 px) to enough of the defect's projected samples.
+    confirm_mask_share : float
+        The share of the projected samples that must have a marked pixel that close.
     """
 
     method: Literal["zbuffer", "nearest"] = "zbuffer"
@@ -115,6 +132,12 @@ class MappingConfig(HashedConfig):
     width_window_mm: float = 10.0
     max_width_quantile: float = 0.95
     border_px: int = 3
+    confirm_min_views: int = 2
+    confirm_min_share: float = 0.5
+    confirm_min_width_gsd: float = 0.5
+    confirm_min_area_px: float = 64.0
+    confirm_radius_mm: float = 30.0
+    confirm_mask_share: float = 0.3
 
     HASH_DIGITS: ClassVar[int] = 16
 
@@ -136,6 +159,14 @@ class MappingConfig(HashedConfig):
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.confirm_min_views < 1:
+            raise ValueError(f"confirm_min_views must be >= 1, got {self.confirm_min_views}")
+        for name in ("confirm_min_share", "confirm_mask_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("confirm_min_width_gsd", "confirm_min_area_px", "confirm_radius_mm"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.width_method not in ("mask", "photometric"):
             raise ValueError(
                 f"width_method must be 'mask' or 'photometric', got {self.width_method!r}"

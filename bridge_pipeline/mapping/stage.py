@@ -24,11 +24,12 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
-from bridge_pipeline.core.contracts import DEFECTS3D_COLUMNS
+from bridge_pipeline.core.contracts import CANDIDATES_COLUMNS, DEFECTS3D_COLUMNS
 from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.core.workers import n_workers as count_workers
 from bridge_pipeline.core.workers import one_thread_per_process
 from bridge_pipeline.mapping.config import CODE_VERSION, MappingConfig
+from bridge_pipeline.mapping.confirm import Support, confirm_defects, mask_reader
 from bridge_pipeline.mapping.gauges import (
     GAUGES_FILE,
     GaugeError,
@@ -44,17 +45,20 @@ from bridge_pipeline.mapping.observe import Cloud, Observation, observe_image
 from bridge_pipeline.mapping.project import views_from_reconstruction
 
 __all__ = [
+    "CANDIDATES_FILE",
     "DEFECTS3D_COLUMNS",
     "DEFECTS3D_FILE",
     "MappingError",
     "MappingResult",
     "defects3d_table",
     "load_cloud",
+    "read_candidates",
     "read_defects3d",
     "run_mapping",
 ]
 
 DEFECTS3D_FILE = "defects3d.parquet"
+CANDIDATES_FILE = "candidates.parquet"
 OBSERVATIONS_FILE = "observations.parquet"
 SUMMARY_FILE = "mapping.json"
 PREVIEW_FILE = "preview_top.png"
@@ -168,8 +172,13 @@ def defects3d_table(
     defects: list[MappedDefect],
     elements: pd.DataFrame | None = None,
     georeference: Any = None,
+    support: list[Support] | None = None,
+    *,
+    key_prefix: str = "M",
 ) -> pd.DataFrame:
-    """The ``defects3d.parquet`` table of merged defects (see DEFECTS3D_COLUMNS)."""
+    """The ``defects3d.parquet`` table of merged defects (see DEFECTS3D_COLUMNS); with
+    ``support`` (:func:`~bridge_pipeline.mapping.confirm.confirm_defects`) the photos
+    that look at and detect each defect, and (candidates) ``confirm_reason``."""
     el = _element_rows(elements)
     rows = []
     georef = bool(georeference is not None and getattr(georeference, "georeferenced", False))
@@ -180,7 +189,7 @@ def defects3d_table(
         aashto = e.get("aashto_element")
         rows.append(
             {
-                "defect_key": f"M{i + 1:04d}",
+                "defect_key": f"{key_prefix}{i + 1:04d}",
                 "type": d.type,
                 "element_id": str(e.get("element_id", "") or ""),
                 "element_name": str(e.get("name", "") or ""),
@@ -217,11 +226,17 @@ def defects3d_table(
                 "gsd_mm": best.gsd_mm,
                 "width_gsd_mm": d.width_gsd_mm,
                 "score": max(o.score for o in d.observations),
+                "views_looking": len(support[i].looking) if support else 0,
+                "views_detecting": len(support[i].detecting) if support else 0,
+                "confirm_reason": support[i].reason if support else "",
             }
         )
-    df = pd.DataFrame(rows, columns=list(DEFECTS3D_COLUMNS))
+    columns = list(CANDIDATES_COLUMNS if key_prefix != "M" else DEFECTS3D_COLUMNS)
+    df = pd.DataFrame(rows, columns=columns)
     df["aashto_element"] = df["aashto_element"].astype("Int64")
     for c in ("n_views", "length_views", "best_image_defect_id", "epsg"):
+        df[c] = df[c].astype("int64")
+    for c in ("views_looking", "views_detecting"):
         df[c] = df[c].astype("int64")
     floats = [
         c
@@ -237,6 +252,33 @@ def defects3d_table(
 
 def read_defects3d(stage_dir: Path) -> pd.DataFrame:
     return pd.read_parquet(Path(stage_dir) / DEFECTS3D_FILE)
+
+
+def read_candidates(stage_dir: Path) -> pd.DataFrame:
+    """The unconfirmed defects (empty, with the columns, for a stage written before)."""
+    path = Path(stage_dir) / CANDIDATES_FILE
+    if not path.is_file():
+        return pd.DataFrame(columns=list(CANDIDATES_COLUMNS))
+    return pd.read_parquet(path)
+
+
+def _confirmation_summary(cfg: MappingConfig, support: list[Support], seconds: float) -> dict:
+    reasons = {"too_few_views": 0, "low_share": 0}
+    for s in support:
+        if not s.confirmed:
+            reasons["too_few_views" if "needed;" in s.reason else "low_share"] += 1
+    return {
+        "rule": (
+            f"detected in >= {cfg.confirm_min_views} photos and in >= "
+            f"{100 * cfg.confirm_min_share:.0f} % of the photos that see the spot with the "
+            f"crack's width >= {cfg.confirm_min_width_gsd} px or the area >= "
+            f"{cfg.confirm_min_area_px:.0f} px"
+        ),
+        "confirmed": sum(s.confirmed for s in support),
+        "candidates": len(support) - sum(s.confirmed for s in support),
+        "candidates_by_reason": reasons,
+        "seconds": round(seconds, 3),
+    }
 
 
 def _observation_rows(defects: list[MappedDefect], table: pd.DataFrame) -> pd.DataFrame:
@@ -461,17 +503,34 @@ def run_mapping(
     merged, gauge_summary = _site_readings(
         gauges, gauge_problem, views, merged, calibrating, photos_missing, images_dir
     )
-    df = defects3d_table(merged, elements, model.georeference)
+    t3 = time.perf_counter()
+    support = confirm_defects(merged, views, cloud, cfg, mask_reader(Path(defects_dir)))
+    t_confirm = time.perf_counter() - t3
+    confirmed = [(d, s) for d, s in zip(merged, support, strict=True) if s.confirmed]
+    unconfirmed = [(d, s) for d, s in zip(merged, support, strict=True) if not s.confirmed]
+    merged = [d for d, _ in confirmed]
+    df = defects3d_table(merged, elements, model.georeference, [s for _, s in confirmed])
+    candidates = defects3d_table(
+        [d for d, _ in unconfirmed],
+        elements,
+        model.georeference,
+        [s for _, s in unconfirmed],
+        key_prefix="C",
+    )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_file(out_dir / DEFECTS3D_FILE) as tmp:
         df.to_parquet(tmp, index=False)
+    with atomic_file(out_dir / CANDIDATES_FILE) as tmp:
+        candidates.to_parquet(tmp, index=False)
     with atomic_file(out_dir / OBSERVATIONS_FILE) as tmp:
         _observation_rows(merged, df).to_parquet(tmp, index=False)
     _preview(cloud, merged, out_dir / PREVIEW_FILE)
     geo = model.georeference
     summary = {
         "defects": len(df),
+        "candidates": len(candidates),
+        "confirmation": _confirmation_summary(cfg, support, t_confirm),
         "defects_by_type": {k: int(v) for k, v in df["type"].value_counts().items()},
         "defects_without_element": int((df["element_id"] == "").sum()),
         "observations": counts,

@@ -69,6 +69,7 @@ def run_report(
     previous_date: str | None = None,
     files: Mapping[str, str] | None = None,
     max_thumbnails: int = 12,
+    candidates: pd.DataFrame | None = None,
 ) -> ReportResult:
     """Write the summary page, the viewer and the worst defects' thumbnails.
 
@@ -84,6 +85,8 @@ def run_report(
         ``georeferenced_cloud`` and, when materialized, ``element_labels``.
     files : mapping of label to href relative to ``out_dir``
         Export files to link from the page.
+    candidates : DataFrame, optional
+        ``mapped_defects/candidates.parquet``, listed on the page as unconfirmed.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -131,5 +134,6 @@ def run_report(
         thumbnails=thumbs,
         viewer_href="viewer.html",
         files=files,
+        candidates=candidates,
     )
     return ReportResult(out_dir, report, viewer, len(thumbs), len(cloud.xyz))

@@ -255,6 +255,43 @@ def worst_defects(cubes: pd.DataFrame, *, n: int = 12) -> pd.DataFrame:
     return cubes.loc[order[:n]].reset_index(drop=True)
 
 
+MAX_CANDIDATE_ROWS = 200
+
+
+def _candidates_section(candidates: pd.DataFrame | None) -> str:
+    """The defects the photos did not confirm: listed, marked unconfirmed, not counted."""
+    if candidates is None or not len(candidates):
+        return '<p class="muted">None: every mapped defect was confirmed across views.</p>'
+    records = sorted(
+        candidates.to_dict("records"),
+        key=lambda r: (-_num(r.get("views_detecting")), str(r.get("defect_key"))),
+    )
+    rows = [
+        "<tr>"
+        f"<td>{text(r['defect_key'])}</td><td>{text(r.get('type', ''))}</td>"
+        f"<td>{text(r.get('element_name') or r.get('element_id') or 'none')}</td>"
+        f'<td class="n">{fmt_num(r.get("length_m"), 2)}</td>'
+        f'<td class="n">{fmt_num(r.get("max_width_mm"), 2)}</td>'
+        f'<td class="n">{fmt_num(r.get("area_m2"), 4)}</td>'
+        f'<td class="n">{int(_num(r.get("views_detecting")) or 0)} of '
+        f"{int(_num(r.get('views_looking')) or 0)}</td>"
+        f"<td>{text(r.get('confirm_reason', ''))}</td></tr>"
+        for r in records[:MAX_CANDIDATE_ROWS]
+    ]
+    head = ["Candidate", "Type", "Element", "Length (m)", "Max width (mm)", "Area (m²)"]
+    head += ["Photos detecting / seeing", "Why unconfirmed"]
+    more = (
+        f'<p class="muted">{len(records) - MAX_CANDIDATE_ROWS} more in '
+        "mapped_defects/candidates.parquet.</p>"
+        if len(records) > MAX_CANDIDATE_ROWS
+        else ""
+    )
+    return (
+        f"<details><summary>{len(records)} unconfirmed candidates</summary>"
+        f"{_table(head, rows)}{more}</details>"
+    )
+
+
 def _table(head: Sequence[str], rows: Sequence[str], cls: str = "") -> str:
     th = "".join(f"<th>{h}</th>" for h in head)
     c = f' class="{cls}"' if cls else ""
@@ -481,6 +518,7 @@ def write_report(
     viewer_href: str | None = None,
     files: Mapping[str, str] | None = None,
     max_worst: int = 12,
+    candidates: pd.DataFrame | None = None,
 ) -> Path:
     """Write the inspection summary of one inspection as a self-contained HTML file.
 
@@ -508,6 +546,9 @@ def write_report(
         Export files to link (``{"Damage cubes (CSV)": "../damage_cubes/damage_cubes.csv"}``).
     max_worst : int, default 12
         Number of worst defects shown with a card.
+    candidates : DataFrame, optional
+        ``mapped_defects/candidates.parquet``: detections the photos did not confirm,
+        listed as unconfirmed and kept out of every count and condition state.
 
     Returns
     -------
@@ -563,6 +604,14 @@ def write_report(
             + (f"; {unassigned} not on an element" if unassigned else ""),
         )
     )
+    if candidates is not None:
+        meta.append(
+            (
+                "Unconfirmed candidates",
+                f"{len(candidates)} (not in the record: too few of the photos that see "
+                "the spot show them; listed below)",
+            )
+        )
     meta.append(
         (
             "By condition state",
@@ -609,6 +658,14 @@ indented under their element.</p>
 <p class="muted">Highest condition state first, then widest crack, largest area, longest.</p>
 {_worst_section(cubes, thumbs, max_worst)}
 {_all_defects(cubes)}
+</section>
+<section id="candidates">
+<h2>Unconfirmed candidates</h2>
+<p class="muted">Detections that too few of the photos seeing their spot at adequate
+resolution show (mapped_defects/mapping.json states the rule). They are not defects of the
+record: not in the damage cubes, the condition states or the exports. Review them in the
+photos.</p>
+{_candidates_section(candidates)}
 </section>
 <section id="links">
 <h2>Viewer and export files</h2>

@@ -230,3 +230,84 @@ def test_uncalibrated_photometric_widths_warn(instance, tmp_path, damage_store):
     # this store has no photos: the widths say so
     meta = result.asset_materializations_for_node("mapped_defects")[0].metadata
     assert meta["width_method"].value == "photometric (2 photos not found: mask widths there)"
+
+
+def test_the_crack_both_photos_show_is_confirmed_by_both(instance, tmp_path, damage_store):
+    from bridge_pipeline.orchestration.assets import mapped_defects
+
+    store, key, _, _ = damage_store
+    assert _materialize(instance, tmp_path, [mapped_defects]).success
+    folder = store.stage_dir(key, "mapped_defects")
+    row = pd.read_parquet(folder / "defects3d.parquet").iloc[0]
+    assert (row["views_looking"], row["views_detecting"]) == (2, 2)
+    assert pd.read_parquet(folder / "candidates.parquet").empty
+    summary = json.loads((folder / "mapping.json").read_text())
+    assert summary["confirmation"]["confirmed"] == 1 and summary["candidates"] == 0
+
+
+def test_a_crack_one_of_two_photos_shows_is_a_candidate_not_in_the_record(
+    instance, tmp_path, damage_store
+):
+    from bridge_pipeline.orchestration.assets import (
+        damage_cubes,
+        gis_layers,
+        ifc_export,
+        inspection_report,
+        mapped_defects,
+        revit_csv,
+    )
+
+    store, key, _, (p0, p1) = damage_store
+    # Rewrite the defect stage: the same two photos, the crack marked in the first only
+    # (the second sees the same spot as closely and marks nothing there).
+    rows = _defect_stage(store, key, _cams(store, key)[:1], p0, p1)
+    with store.write_stage(key, "defect_masks") as out:
+        from bridge_pipeline.defects.stage import write_defect_table, write_mask_png
+
+        (out / "masks").mkdir()
+        write_mask_png(out / "masks" / "DJI_0001.png", _mask_of(store, key))
+        write_mask_png(out / "masks" / "DJI_0002.png", np.zeros((H, W), np.uint8))
+        write_defect_table(out / "defects.parquet", rows)
+    result = _materialize(
+        instance,
+        tmp_path,
+        [mapped_defects, damage_cubes, ifc_export, revit_csv, gis_layers, inspection_report],
+    )
+    assert result.success
+    folder = store.stage_dir(key, "mapped_defects")
+    assert pd.read_parquet(folder / "defects3d.parquet").empty
+    (cand,) = pd.read_parquet(folder / "candidates.parquet").to_dict("records")
+    assert cand["defect_key"] == "C0001" and cand["type"] == "crack"
+    assert (cand["views_looking"], cand["views_detecting"]) == (2, 1)
+    assert cand["confirm_reason"].startswith("detected in 1 photo(s), 2 needed")
+    # Nothing of it in the record: cubes, condition states, exports.
+    cubes = pd.read_parquet(store.stage_dir(key, "damage_cubes") / "damage_cubes.parquet")
+    assert cubes.empty
+    cond = pd.read_parquet(store.stage_dir(key, "damage_cubes") / "element_conditions.parquet")
+    assert (cond[["cs2_quantity", "cs3_quantity", "cs4_quantity"]].fillna(0) == 0).all().all()
+    csv = (store.stage_dir(key, "revit_csv") / "damage_cubes_revit.csv").read_text()
+    assert "C0001" not in csv
+    page = (store.stage_dir(key, "inspection_report") / "index.html").read_text()
+    assert "1 unconfirmed candidates" in page and "C0001" in page
+    assert "detected in 1 photo(s), 2 needed" in page
+
+
+def _cams(store, key):
+    """The fixture's two cameras, read back from its model."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(store.stage_dir(key, "sparse_reconstruction") / "model")
+    out = []
+    for iid in sorted(rec.reg_image_ids()):
+        im = rec.image(iid)
+        pose = im.cam_from_world()
+        r = np.asarray(pose.rotation.matrix(), float)
+        c = -r.T @ np.asarray(pose.translation, float)
+        out.append((im.name.rsplit(".", 1)[0], r, c))
+    return out
+
+
+def _mask_of(store, key):
+    return cv2.imread(
+        str(store.stage_dir(key, "defect_masks") / "masks" / "DJI_0001.png"), cv2.IMREAD_GRAYSCALE
+    )

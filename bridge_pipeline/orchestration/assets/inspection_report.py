@@ -9,7 +9,7 @@ previous inspection's cubes behind a toggle). Both open offline by double-click.
 from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, asset
 
 from bridge_pipeline.cubes import read_damage_cubes, read_element_conditions
-from bridge_pipeline.mapping import read_defects3d
+from bridge_pipeline.mapping import read_candidates, read_defects3d
 from bridge_pipeline.orchestration.assets.damage_cubes import STAGE as CUBES_STAGE
 from bridge_pipeline.orchestration.assets.defect_masks import STAGE as DEFECTS_STAGE
 from bridge_pipeline.orchestration.assets.dense_reconstruction import CLOUD_STAGE
@@ -30,7 +30,7 @@ STAGE = "inspection_report"
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("inspection_report"),
     deps=[ifc_export, revit_csv, gis_layers],
-    code_version="1",
+    code_version="2",
     group_name="exports",
     kinds={"html"},
     description="Offline HTML: the inspection summary (element condition record, growth, "
@@ -50,6 +50,7 @@ def inspection_report(context: AssetExecutionContext, store: StoreResource) -> M
             cubes=read_damage_cubes(cubes_dir).damage_cubes,
             conditions=read_element_conditions(cubes_dir),
             mapped=read_defects3d(st.stage_dir(key, MAPPED_STAGE)),
+            candidates=read_candidates(st.stage_dir(key, MAPPED_STAGE)),
             defects_dir=st.stage_dir(key, DEFECTS_STAGE),
             cloud_dir=st.stage_dir(key, CLOUD_STAGE),
             elements_dir=st.stage_dir(key, ELEMENTS_STAGE)

@@ -98,7 +98,8 @@ def mapped_defects(
         passed=share >= 0.5,
         severity=AssetCheckSeverity.WARN,
         description=f"{o['mapped']} of {total} photo defects mapped ({100 * share:.0f} %), "
-        f"{s['defects']} defects after merging; {o['no_surface']} had no surface under them "
+        f"{s['defects'] + s['candidates']} defects after merging ({s['defects']} confirmed "
+        f"across views, {s['candidates']} candidates); {o['no_surface']} had no surface under them "
         f"in the cloud, {o['grazing']} were seen edge-on, {o['not_registered']} were on "
         "photos the model did not register",
         metadata={"mapped_share": round(share, 3), **{k: int(v) for k, v in o.items()}},
@@ -106,6 +107,8 @@ def mapped_defects(
     return MaterializeResult(
         metadata={
             "defects": s["defects"],
+            "candidates": s["candidates"],
+            "confirmation": MetadataValue.json(s["confirmation"]),
             "defects_by_type": MetadataValue.json(s["defects_by_type"]),
             "without_element": s["defects_without_element"],
             "elements": "element_labels" if elements else "none (element_labels not materialized)",
