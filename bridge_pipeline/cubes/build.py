@@ -337,6 +337,25 @@ def _fmt(x: float, spec: str, unit: str) -> str:
     return f"{x:{spec}} {unit}" if math.isfinite(x) else "not measured"
 
 
+def _fmt_area(x: float, sign: str = "") -> str:
+    """An area for the comments: m2 with 3 decimals from 0.01 m2, below that cm2 with 3
+    significant figures, so a nonzero area never reads 0. ``sign="+"`` signs it."""
+    if not math.isfinite(x):
+        return "not measured"
+    if x == 0 or abs(x) >= 0.01:
+        return f"{x:{sign}.3f} m2"
+    return f"{x * 1e4:{sign}.3g} cm2"
+
+
+# The measures a matched defect's growth is judged on, and how a change of each is written.
+_JUDGED = {"crack": ("length_m", "max_width_mm"), "area": ("area_m2",)}
+_CHANGE_TEXT = {
+    "length_m": lambda x: f"length {x:+.2f} m",
+    "max_width_mm": lambda x: f"width {x:+.2f} mm",
+    "area_m2": lambda x: f"area {_fmt_area(x, '+')}",
+}
+
+
 def _comment(
     d: _Defect,
     cs: int,
@@ -344,6 +363,7 @@ def _comment(
     status: str,
     prev_date: str | None,
     change: dict[str, float],
+    trend: Mapping[str, int],
 ) -> str:
     if d.type == "crack":
         width = (
@@ -354,12 +374,16 @@ def _comment(
         text = f"Crack {_fmt(d.length_m, '.2f', 'm')} long, {width} (CS{cs})"
     elif d.type == "spall":
         text = (
-            f"Spall {_fmt(d.area_m2, '.3f', 'm2')}, {_fmt(d.ext_u, '.2f', 'm')} x "
+            f"Spall {_fmt_area(d.area_m2)}, {_fmt(d.ext_u, '.2f', 'm')} x "
             f"{_fmt(d.ext_v, '.2f', 'm')} (CS{cs})"
         )
     else:
-        text = f"Stain-like area {_fmt(d.area_m2, '.3f', 'm2')}, efflorescence/rust? (CS{cs})"
+        text = f"Stain-like area {_fmt_area(d.area_m2)}, efflorescence/rust? (CS{cs})"
     text += f" on {component}" if component != UNASSIGNED else ", on no element"
+
+    def listed(keep) -> list[str]:
+        return [_CHANGE_TEXT[k](change[k]) for k, t in trend.items() if keep(t, change[k])]
+
     if status == "grown":
         parts = []
         if math.isfinite(change["length_m"]) and change["length_m"] > 0:
@@ -367,8 +391,19 @@ def _comment(
         if math.isfinite(change["max_width_mm"]) and change["max_width_mm"] > 0:
             parts.append(f"width +{change['max_width_mm']:.2f} mm")
         if d.type != "crack" and math.isfinite(change["area_m2"]) and change["area_m2"] > 0:
-            parts.append(f"area +{change['area_m2']:.3f} m2")
+            parts.append(f"area {_fmt_area(change['area_m2'], '+')}")
         text += f"; grown since {prev_date}: {', '.join(parts)}"
+        smaller = listed(lambda t, x: t == 0 and x < 0)
+        if smaller:
+            text += f" ({', '.join(smaller)}: within the tolerance)"
+    elif status == "unchanged" and any(t < 0 for t in trend.values()):
+        text += (
+            f"; unchanged since {prev_date}, seen smaller: "
+            f"{', '.join(listed(lambda t, x: t < 0))} (a partial re-detection?)"
+        )
+        larger = listed(lambda t, x: t > 0)
+        if larger:
+            text += f"; {', '.join(larger)} not counted as growth"
     elif status in ("new", "unchanged"):
         text += f"; {status} since {prev_date}"
     return text
@@ -412,26 +447,45 @@ def _previous_tracks(previous: PreviousCubes, epsg: int) -> tuple[list[Track], p
     return tracks, pdf
 
 
-def _grown(d: _Defect, prev: pd.Series, config: CubesConfig) -> tuple[bool, dict[str, float]]:
+def _grown(
+    d: _Defect, prev: pd.Series, config: CubesConfig
+) -> tuple[bool, dict[str, float], dict[str, int]]:
+    """Whether a matched defect has grown, its changes and their trends.
+
+    Returns ``(grown, change, trend)``: ``change`` is current - previous of each measure;
+    ``trend`` has, for each measure growth is judged on (a crack's length and max width,
+    an area defect's area), +1 where it grew by more than its tolerance, -1 where it
+    shrank by more than it, 0 where the change is within it or not measured. A crack has
+    grown when it is longer beyond the tolerance, or wider beyond it and not shorter
+    beyond it (a shorter crack is a partial re-detection, not growth); an area defect
+    when its area grew beyond the tolerance.
+    """
     p_len, p_w, p_a = (float(prev[c]) for c in ("length_m", "max_width_mm", "area_m2"))
     change = {
         "length_m": d.length_m - p_len,
         "max_width_mm": d.max_width_mm - p_w,
         "area_m2": d.area_m2 - p_a,
     }
-
-    def above(delta: float, base: float, frac: float) -> bool:
-        if not math.isfinite(delta) or delta <= 0:
-            return False
-        return not math.isfinite(base) or delta > frac * base
-
+    tolerance = {
+        "length_m": config.grown_length_fraction * p_len,
+        "max_width_mm": config.grown_width_mm,
+        "area_m2": config.grown_area_fraction * p_a,
+    }
+    trend = {}
+    for k in _JUDGED["crack" if d.type == "crack" else "area"]:
+        delta, tol = change[k], tolerance[k]
+        if not (math.isfinite(delta) and math.isfinite(tol)):
+            trend[k] = 0
+        else:
+            trend[k] = 1 if delta > tol else -1 if -delta > tol else 0
     if d.type == "crack":
-        grown = above(change["length_m"], p_len, config.grown_length_fraction) or (
-            math.isfinite(change["max_width_mm"]) and change["max_width_mm"] > config.grown_width_mm
-        )
+        # The length is the robust measure (widths scatter by about a pixel between
+        # inspections): a longer crack has grown whatever its width reads; a wider one only
+        # when it is not also seen shorter (a partial re-detection).
+        grown = trend["length_m"] > 0 or (trend["max_width_mm"] > 0 and trend["length_m"] == 0)
     else:
-        grown = above(change["area_m2"], p_a, config.grown_area_fraction)
-    return grown, change
+        grown = trend["area_m2"] > 0
+    return grown, change, trend
 
 
 def _element_lookup(
@@ -752,9 +806,10 @@ def build_damage_cubes(
     nan = float("nan")
     for i, (row, d) in enumerate(zip(rows, defects, strict=True)):
         change = {"length_m": nan, "max_width_mm": nan, "area_m2": nan}
+        trend: dict[str, int] = {}
         if i in matched:
             prev = pdf.iloc[matched[i]]
-            grown, change = _grown(d, prev, config)
+            grown, change, trend = _grown(d, prev, config)
             row.update(
                 defect_uid=str(prev["defect_uid"]),
                 status="grown" if grown else "unchanged",
@@ -772,7 +827,7 @@ def build_damage_cubes(
             max_width_change_mm=change["max_width_mm"],
             area_change_m2=change["area_m2"],
             general_comments=_comment(
-                d, row["condition_state"], row["component"], row["status"], prev_date, change
+                d, row["condition_state"], row["component"], row["status"], prev_date, change, trend
             ),
         )
     cubes = (

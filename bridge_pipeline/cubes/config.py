@@ -15,7 +15,7 @@ from bridge_pipeline.core.config import HashedConfig
 __all__ = ["CODE_VERSION", "CUBES_PRESETS", "CubesConfig"]
 
 # Bump when a change of code (not of parameters) changes the tables.
-CODE_VERSION = "cubes-1"
+CODE_VERSION = "cubes-2"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +54,9 @@ class CubesConfig(HashedConfig):
         ... or its max width by more than this (mm).
     grown_area_fraction : float
         A matched area defect has grown when its area increased by more than this
-        fraction of the previous area.
+        fraction of the previous area. These are also the tolerances for a decrease: a
+        defect with a measure smaller by more than its tolerance has not grown (a partial
+        re-detection), whatever its other measures did.
     if_unmeasured : int
         Condition state of a crack with no measured width or a spall with no measured
         size (the reason string says so).

@@ -260,6 +260,35 @@ def test_nan_measures():
     assert "without a quantity" in res.conditions.iloc[0]["note"]
 
 
+def test_comments_never_show_a_small_area_as_zero():
+    rows = [
+        defect(
+            "M0001",
+            outline(at(6, 4, 5), 0.01, normal=UP),
+            type="spall",
+            element=DECK,
+            normal=UP,
+            area_m2=0.0003,
+        ),
+        defect(
+            "M0002", outline(at(10.2, 5, 2), 0.005), type="other", element=COLUMN, area_m2=1.2e-5
+        ),
+        defect(
+            "M0003",
+            outline(at(6, 2, 5), 0.2, normal=UP),
+            type="spall",
+            element=DECK,
+            normal=UP,
+            area_m2=0.125,
+        ),
+    ]
+    c = build(rows).cubes.set_index("defect_key")["general_comments"]
+    assert c["M0001"].startswith("Spall 3 cm2, ")
+    assert c["M0002"].startswith("Stain-like area 0.12 cm2, ")
+    assert c["M0003"].startswith("Spall 0.125 m2, ")
+    assert not any("0.000" in t for t in c)
+
+
 def test_image_paths():
     res = build(sample_rows()[:1], image_suffix={"DJI_0004": "DJI_0004.jpeg"})
     r = res.cubes.iloc[0]

@@ -322,3 +322,63 @@ def test_growth_tolerances():
     assert again(1.0, 0.55) == "grown"
     assert again(1.05, 0.4, config=CubesConfig(grown_length_fraction=0.02)) == "grown"
     assert ORIGIN_B != ORIGIN_A
+
+
+def test_a_defect_seen_smaller_beyond_the_tolerance_has_not_grown():
+    first = inspect(
+        [
+            defect("M0001", crack_line(at(2, 0, 4.5), (1, 0, 0), 0.25), width_mm=0.4),
+            defect("M0002", crack_line(at(2, 0, 4.0), (1, 0, 0), 1.0), width_mm=0.4),
+            defect("M0003", crack_line(at(2, 0, 3.5), (1, 0, 0), 0.5), width_mm=0.8),
+        ],
+        "2022-05-01",
+        ORIGIN_A,
+    )
+    second = inspect(
+        [
+            # 0.03 m (12 %) shorter, 0.2 mm wider: the measures disagree
+            defect("M0001", crack_line(at(2, 0, 4.5), (1, 0, 0), 0.22), width_mm=0.6),
+            # 0.03 m (3 %, within the 10 %) shorter, 0.2 mm wider: grown in width
+            defect("M0002", crack_line(at(2, 0, 4.0), (1, 0, 0), 0.97), width_mm=0.6),
+            # 20 % longer and 0.3 mm narrower: the length decides (widths scatter)
+            defect("M0003", crack_line(at(2, 0, 3.5), (1, 0, 0), 0.6), width_mm=0.5),
+        ],
+        "2023-05-01",
+        ORIGIN_A,
+        previous=prev(first),
+    )
+    c = second.cubes.set_index("defect_key")
+    assert c["defect_uid"].tolist() == ["B1-D0001", "B1-D0002", "B1-D0003"]
+    assert c.loc["M0001", "status"] == "unchanged"
+    assert c.loc["M0001", "length_change_m"] == pytest.approx(-0.03)
+    assert c.loc["M0001", "general_comments"].endswith(
+        "; unchanged since 2022-05-01, seen smaller: length -0.03 m (a partial "
+        "re-detection?); width +0.20 mm not counted as growth"
+    )
+    assert c.loc["M0002", "status"] == "grown"
+    assert c.loc["M0002", "general_comments"].endswith(
+        "; grown since 2022-05-01: width +0.20 mm (length -0.03 m: within the tolerance)"
+    )
+    assert c.loc["M0003", "status"] == "grown"
+    assert second.summary["grown"] == 2 and second.summary["unchanged"] == 1
+
+
+def test_small_area_growth_is_written_in_cm2():
+    spot = dict(type="other", element=DECK, normal=UP)
+    first = inspect(
+        [defect("M0001", outline(at(6, 4, 5), 0.03, normal=UP), area_m2=0.002, **spot)],
+        "2022-05-01",
+        ORIGIN_A,
+    )
+    again = inspect(
+        [defect("M0001", outline(at(6, 4, 5), 0.03, normal=UP), area_m2=0.0026, **spot)],
+        "2023-05-01",
+        ORIGIN_A,
+        previous=prev(first),
+    )
+    r = again.cubes.iloc[0]
+    assert r["status"] == "grown"
+    assert r["general_comments"] == (
+        "Stain-like area 26 cm2, efflorescence/rust? (CS2) on Deck; "
+        "grown since 2022-05-01: area +6 cm2"
+    )
