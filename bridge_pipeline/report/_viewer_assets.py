@@ -190,26 +190,33 @@ VIEWER_JS = r"""
       + c.f.type + " · " + (p.component || "");
   }
   const list = $("bp-list");
+  // The count is of this inspection's cubes; the previous ones, listed only while their
+  // toggle is on, are counted apart.
   function fillList() {
     list.replaceChildren();
-    let shown = 0;
-    const add = (set, cubes) => cubes.forEach((c, i) => {
-      if (!cubeVisible(c) || (set === "previous" && !state.showPrev)) return;
-      shown++;
-      const li = node("li");
-      const b = node("button", (set === "previous" ? "[prev " + DATA.previous.date + "] " : "")
-        + cubeLabel(c));
-      b.title = b.textContent;
-      if (state.selected && state.selected.set === set && state.selected.index === i) {
-        b.className = "bp-on";
-      }
-      b.addEventListener("click", () => select(set, i));
-      li.append(b);
-      list.append(li);
-    });
-    add("current", CUBES);
-    add("previous", PREVS);
-    $("bp-list-count").textContent = shown + " shown of " + (CUBES.length + PREVS.length);
+    const add = (set, cubes) => {
+      let shown = 0;
+      cubes.forEach((c, i) => {
+        if (!cubeVisible(c)) return;
+        shown++;
+        const li = node("li");
+        const b = node("button", (set === "previous" ? "[prev " + DATA.previous.date + "] " : "")
+          + cubeLabel(c));
+        b.title = b.textContent;
+        if (state.selected && state.selected.set === set && state.selected.index === i) {
+          b.className = "bp-on";
+        }
+        b.addEventListener("click", () => select(set, i));
+        li.append(b);
+        list.append(li);
+      });
+      return shown;
+    };
+    let count = add("current", CUBES) + " shown of " + CUBES.length;
+    if (state.showPrev && PREVS.length > 0) {
+      count += "; previous inspection: " + add("previous", PREVS) + " of " + PREVS.length;
+    }
+    $("bp-list-count").textContent = count;
   }
 
   function fmt(k, v) {

@@ -143,22 +143,26 @@ def test_filters_and_previous_toggle(open_page, viewer_file):
     page, problems = open_page(viewer_file)
     _ready(page)
     count = page.locator("#bp-list-count")
-    assert count.text_content() == "7 shown of 7"
+    # this inspection's cubes; the previous inspection's (toggle on) counted apart
+    assert count.text_content() == "4 shown of 4; previous inspection: 3 of 3"
     page.locator('#bp-f-type input[data-key="crack"]').uncheck()
-    assert count.text_content() == "2 shown of 7"  # the spall and the other area
+    # the spall and the other area
+    assert count.text_content() == "2 shown of 4; previous inspection: 0 of 3"
     # a hidden cube cannot be clicked
     xy = page.evaluate("bpViewer.projectCube(0)")
     page.mouse.click(xy["x"], xy["y"])
     assert page.evaluate("bpViewer.selected()") is None
     page.locator('#bp-f-type input[data-key="crack"]').check()
     page.locator('#bp-f-cs input[data-key="3"]').uncheck()
-    assert count.text_content() == "4 shown of 7"  # the wide crack (both years), the spall
+    # the CS3 cubes of both inspections hidden
+    assert count.text_content() == "2 shown of 4; previous inspection: 2 of 3"
     page.locator('#bp-f-cs input[data-key="3"]').check()
     page.locator('#bp-f-element input[data-key="D1"]').uncheck()
-    assert count.text_content() == "4 shown of 7"  # 2 + 1 previous deck defects hidden
+    # the deck's 2 defects (and the previous inspection's 1) hidden
+    assert count.text_content() == "2 shown of 4; previous inspection: 2 of 3"
     page.locator('#bp-f-element input[data-key="D1"]').check()
     page.locator("#bp-prev-toggle").uncheck()
-    assert count.text_content() == "4 shown of 7"
+    assert count.text_content() == "4 shown of 4"
     page.locator('input[name=bp-ptcol][value="rgb"]').check()
     page.locator('input[name=bp-cubecol][value="blue"]').check()
     page.evaluate("bpViewer.draw()")
