@@ -53,3 +53,12 @@ def test_domain_packages_never_import_dagster(package):
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=PROJECT_ROOT
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_every_asset_check_has_a_description():
+    graph = defs.resolve_asset_graph()
+    specs = [spec for ad in graph.assets_defs for spec in ad.check_specs]
+    assert {s.key for s in specs} == set(graph.asset_check_keys)
+    assert any(s.asset_key.to_user_string() == "sparse_reconstruction" for s in specs)
+    missing = [s.key.to_user_string() for s in specs if not (s.description or "").strip()]
+    assert missing == []

@@ -52,8 +52,22 @@ class MappedDefectsConfig(Config):
     group_name="damage",
     kinds={"numpy", "parquet"},
     check_specs=[
-        AssetCheckSpec("mapped_share", asset="mapped_defects", blocking=False),
-        AssetCheckSpec("width_calibration", asset="mapped_defects", blocking=False),
+        AssetCheckSpec(
+            "mapped_share",
+            asset="mapped_defects",
+            blocking=False,
+            description="At least half the defects detected in the photos found a surface in "
+            "the point cloud; a failure means a sparse or misaligned cloud, and the defects "
+            "that found none are missing from the 3-D record.",
+        ),
+        AssetCheckSpec(
+            "width_calibration",
+            asset="mapped_defects",
+            blocking=False,
+            description="Photometric crack widths are calibrated to the site comparator "
+            "readings (crack_gauges.csv); a failure means the widths, and the condition "
+            "states that depend on them, read the crack as photographed, margin included.",
+        ),
     ],
     description="Defects lifted from each photo onto the surface it sees (z-buffered cloud, "
     "plane under each defect), merged over photos, measured in m / mm / m2, with element.",

@@ -41,13 +41,39 @@ from bridge_pipeline.reconstruction import (
 from bridge_pipeline.reconstruction.coregister import coregister_to_previous
 
 STAGE = "sparse_reconstruction"
-# ERROR checks block the stages downstream of this one for the partition.
+# name: (blocking, description); ERROR results of a blocking check stop the stages
+# downstream of this one for the partition.
 _CHECKS = {
-    "registered_images": True,
-    "georeferenced": True,
-    "gps_residual": False,
-    "gcp_residual": False,
-    "control_geometry": False,
+    "registered_images": (
+        True,
+        "Share of the flight's photos that COLMAP placed in the model (error below 80 %, "
+        "warning below 95 %); a failure means parts of the structure are missing from the "
+        "model, so defects there cannot be mapped or recorded.",
+    ),
+    "georeferenced": (
+        True,
+        "Whether the model was placed in a projected CRS from the GPS or ground control; a "
+        "failure means the defects could get no CRS coordinates and could not be matched to "
+        "the previous inspection, so the later stages do not run for this inspection.",
+    ),
+    "gps_residual": (
+        False,
+        "How far the model's camera centres lie from the photos' GPS positions (RMS and "
+        "outliers); a failure means the georeference, and so every defect position in the "
+        "record, may be off by metres or the model may be wrong.",
+    ),
+    "gcp_residual": (
+        False,
+        "Residuals at the ground control points (warning above 0.10 m RMS or when GCPs could "
+        "not be triangulated); a failure means the record's positions are less accurate "
+        "than the control promises.",
+    ),
+    "control_geometry": (
+        False,
+        "Whether the GPS positions or GCPs spread enough (not nearly on one line) to fix the "
+        "model's roll to 1 deg; a failure means the model may be tilted about that line, so "
+        "the defects' positions in the record may be off away from it.",
+    ),
 }
 
 
@@ -82,8 +108,10 @@ class SparseReconstructionConfig(Config):
     kinds={"colmap"},
     tags={"bridge_pipeline/heavy": "cpu"},
     check_specs=[
-        AssetCheckSpec(name, asset="sparse_reconstruction", blocking=blocking)
-        for name, blocking in _CHECKS.items()
+        AssetCheckSpec(
+            name, asset="sparse_reconstruction", blocking=blocking, description=description
+        )
+        for name, (blocking, description) in _CHECKS.items()
     ],
     description="COLMAP model (SIFT, GPS-guided matching, incremental mapping) in a "
     "projected CRS relative to a local origin; georeference.json holds EPSG and origin.",
