@@ -24,7 +24,11 @@ Figures, over the truth defects seen in at least one photo (>= 20 mask px):
 
 - ``found``: share of truth defects with a mapped defect of the same family (crack / area)
   on them (>= 50 % of its centre line within 2 cm of the truth's; areas: centroid within
-  5 cm of the truth outline or inside it).
+  5 cm of the truth outline or inside it). ``found_2photos``: the same over the
+  ``truth_2photos`` truth defects that at least two photos show (>= 20 mask px each), the
+  ones a confirmation across views can confirm. ``precision``: ``on_truth / mapped``.
+  ``candidates``: mapped defects the photos did not confirm (mapping/confirm.py);
+  ``found_with_candidates``: ``found`` had they been kept.
 - ``centroid_mm``: median distance between a found defect's centroid (length-weighted
   over the mapped pieces) and the truth's; cracks and spalls. ``vis_centroid_mm``: the
   same against the centroid of the photographed part of each crack.
@@ -187,11 +191,13 @@ def _visible_length(upload: Path, defects: list[dict]) -> dict[str, float]:
 def _truth_table(upload: Path, min_px: int = 20) -> list[dict]:
     """Truth defects seen in at least one photo, with centre line / outline and centroid."""
     seen: dict[int, int] = {}
+    photos: dict[int, int] = {}  # photos that show it with >= min_px
     for path in sorted((upload / "_truth" / "masks").glob("*.png")):
         tm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         vals, counts = np.unique(tm[tm > 0], return_counts=True)
         for v, c in zip(vals, counts, strict=True):
             seen[int(v)] = max(seen.get(int(v), 0), int(c))
+            photos[int(v)] = photos.get(int(v), 0) + int(c >= min_px)
     out = []
     records = [
         d
@@ -213,6 +219,7 @@ def _truth_table(upload: Path, min_px: int = 20) -> list[dict]:
         out.append(
             {
                 **d,
+                "photos": photos.get(d["mask_value"], 0),
                 "visible_length_m": visible.get(d["defect_id"], math.nan),
                 "visible_centroid": visible_centres.get(d["defect_id"]),
                 "pts": pts,
@@ -369,6 +376,9 @@ def score(
     figs = {
         "truth": len(truth),
         "found": len(assign) / max(len(truth), 1),
+        "found_2photos": sum(1 for t in truth if t["photos"] >= 2 and t["defect_id"] in assign)
+        / max(sum(1 for t in truth if t["photos"] >= 2), 1),
+        "truth_2photos": sum(1 for t in truth if t["photos"] >= 2),
         "mapped": len(mapped),
         "on_truth": len(assigned_to),
         "precision": len(assigned_to) / len(mapped) if len(mapped) else math.nan,
