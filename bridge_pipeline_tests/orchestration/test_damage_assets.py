@@ -190,6 +190,9 @@ def test_damage_cubes_and_exports_from_the_mapped_crack(instance, tmp_path, dama
     cubes = pd.read_parquet(store.stage_dir(key, "damage_cubes") / "damage_cubes.parquet")
     assert len(cubes) == 1
     cube = cubes.iloc[0]
+    checks = {c.check_name: c for c in result.get_asset_check_evaluations()}
+    assert checks["defects_on_elements"].passed and checks["crack_widths_plausible"].passed
+    assert checks["defects_on_elements"].description.startswith("1 of 1 defects lie on")
     assert cube["status"] == "baseline" and cube["aashto_defect"] == 1130
     assert cube["component"] == girder["name"] and cube["aashto_element"] == 110
     assert cube["condition_state"] in (1, 2, 3)

@@ -8,7 +8,17 @@ growth. A rerun of an earlier inspection does not mark this one stale by itself
 """
 
 import pandas as pd
-from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
+from dagster import (
+    AssetCheckResult,
+    AssetCheckSeverity,
+    AssetCheckSpec,
+    AssetExecutionContext,
+    Config,
+    Failure,
+    MaterializeResult,
+    MetadataValue,
+    asset,
+)
 from pydantic import Field
 
 from bridge_pipeline.cubes import (
@@ -17,6 +27,7 @@ from bridge_pipeline.cubes import (
     read_damage_cubes,
     write_cubes,
 )
+from bridge_pipeline.cubes.plausibility import check_record
 from bridge_pipeline.mapping import read_defects3d
 from bridge_pipeline.orchestration.assets.defect_masks import output_names
 from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
@@ -53,6 +64,24 @@ def _image_files(images_dir) -> dict[str, str]:
     code_version=f"1-{CUBES_PRESETS['default'].hash[:8]}",
     group_name="damage",
     kinds={"parquet", "csv"},
+    check_specs=[
+        AssetCheckSpec(
+            "defects_on_elements",
+            asset="damage_cubes",
+            blocking=False,
+            description="At least half the defects lie on a bridge element; a failure means "
+            "the record's defects are on no element (element_labels not run, or no bridge in "
+            "the flight), so no element condition state reflects them.",
+        ),
+        AssetCheckSpec(
+            "crack_widths_plausible",
+            asset="damage_cubes",
+            blocking=False,
+            description="At most 5 % of the cracks read wider than 25 mm or finer than half "
+            "the photos' resolution across them; a failure means widths, and the condition "
+            "states set from them, are not those of cracks and need review.",
+        ),
+    ],
     description="One damage cube per defect (report Table 5.1 fields, AASHTO element, defect "
     "and condition state, id kept across inspections, growth) and the element condition "
     "record (quantity per CS1-CS4).",
@@ -88,7 +117,18 @@ def damage_cubes(
     folder = st.stage_dir(key, STAGE)
     c = result.cubes
     worst = c.sort_values(["condition_state", "max_width_mm"], ascending=False).head(10)
+    checks = [
+        AssetCheckResult(
+            check_name=f.name,
+            passed=f.passed,
+            severity=AssetCheckSeverity.WARN,
+            description=f.description,
+            metadata=f.metadata,
+        )
+        for f in check_record(c, defects)
+    ]
     return MaterializeResult(
+        check_results=checks,
         metadata={
             "defects": len(c),
             "previous_inspection": str(prev) if prev else "none (baseline)",
@@ -108,7 +148,7 @@ def damage_cubes(
             "damage_cubes": MetadataValue.path(str(folder / "damage_cubes.parquet")),
             "element_conditions": MetadataValue.path(str(folder / "element_conditions.parquet")),
             "unassigned": int(s.get("unassigned", 0)),
-        }
+        },
     )
 
 
