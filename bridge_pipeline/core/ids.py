@@ -44,10 +44,11 @@ def validate_bridge_id(bridge_id: object) -> str:
     """Return ``bridge_id`` unchanged if it is allowed, else raise :class:`InvalidIdError`."""
     if not isinstance(bridge_id, str) or not _BRIDGE_RE.fullmatch(bridge_id):
         raise InvalidIdError(f"invalid bridge id {bridge_id!r}: {BRIDGE_ID_RULE}")
-    if bridge_id.split(".", 1)[0].upper() in _WINDOWS_RESERVED:
+    stem = bridge_id.split(".", 1)[0]
+    if stem.upper() in _WINDOWS_RESERVED:
         raise InvalidIdError(
-            f"invalid bridge id {bridge_id!r}: {bridge_id.split('.', 1)[0]!r} is a device "
-            f"name on Windows; {BRIDGE_ID_RULE}"
+            f"invalid bridge id {bridge_id!r}: {stem!r} is a device name on Windows; "
+            f"{BRIDGE_ID_RULE}"
         )
     return bridge_id
 

@@ -48,10 +48,12 @@ __all__ = [
     "default_landing_root",
     "inspect_upload",
     "iter_upload_dirs",
+    "link_refusal",
     "list_upload_files",
     "open_upload_file",
     "read_flight_json",
     "sha256_file",
+    "sha256_upload_file",
     "write_ready",
 ]
 
@@ -160,11 +162,16 @@ def _sha256_stream(fh: Any, *, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
+def sha256_upload_file(upload_dir: Path, rel: str) -> str:
+    """sha256 of ``upload_dir / rel``, opened as :func:`open_upload_file` opens it."""
+    with open_upload_file(upload_dir, rel) as (fd, _), os.fdopen(os.dup(fd), "rb") as fh:
+        return _sha256_stream(fh)
+
+
 def sha256_file(path: Path) -> str:
     """sha256 of a regular file; a link or special file raises :class:`UnsafeFileError`."""
     path = Path(path)
-    with open_upload_file(path.parent, path.name) as (fd, _), os.fdopen(os.dup(fd), "rb") as fh:
-        return _sha256_stream(fh)
+    return sha256_upload_file(path.parent, path.name)
 
 
 def _ignored(name: str) -> bool:
@@ -303,6 +310,20 @@ def inspect_upload(upload_dir: Path, *, hash_files: bool = True) -> Upload:
         )
 
 
+def _some(items: list[str], sep: str = ", ", n: int = 5) -> str:
+    """The first ``n`` items, and how many more there are."""
+    more = f" and {len(items) - n} more" if len(items) > n else ""
+    return sep.join(items[:n]) + more
+
+
+def link_refusal(path: Path) -> str:
+    """Why a bridge or upload folder that is a symbolic link is refused."""
+    return (
+        f"{path} is a symbolic link (to {os.readlink(path)}); bridge and upload folders must "
+        "be real folders inside the landing zone: copy the files in instead of linking them"
+    )
+
+
 def _refuse(base: dict[str, Any], reason: str, files: list[str] | None = None) -> Upload:
     return Upload(**base, state="invalid", reason=reason, files=tuple(files or ()))
 
@@ -311,10 +332,7 @@ def link_problem(upload_dir: Path) -> str | None:
     """Why an upload folder may not be read (it or its bridge folder is a link)."""
     for p in (upload_dir.parent, upload_dir):
         if p.is_symlink():
-            return (
-                f"{p} is a symbolic link (to {os.readlink(p)}); uploads must be real folders "
-                "inside the landing zone: copy the files in instead of linking them"
-            )
+            return link_refusal(p)
     return None
 
 
@@ -352,10 +370,8 @@ def _inspect(upload_dir: Path, base: dict[str, Any], *, hash_files: bool) -> Upl
     if unsafe:
         return _refuse(
             base,
-            f"not regular files: {'; '.join(unsafe[:5])}"
-            + (f" and {len(unsafe) - 5} more" if len(unsafe) > 5 else "")
-            + ". Nothing outside the upload is read: replace links with the files "
-            "themselves and remove pipes, devices and sockets",
+            f"not regular files: {_some(unsafe, '; ')}. Nothing outside the upload is read: "
+            "replace links with the files themselves and remove pipes, devices and sockets",
             files,
         )
     if not any(is_image_name(f) for f in files):
@@ -385,15 +401,13 @@ def _inspect(upload_dir: Path, base: dict[str, Any], *, hash_files: bool) -> Upl
     hashes: dict[str, str] = {}
     if hash_files or manifest:
         for rel in files:
-            with open_upload_file(upload_dir, rel) as (fd, _), os.fdopen(os.dup(fd), "rb") as fh:
-                hashes[rel] = _sha256_stream(fh)
+            hashes[rel] = sha256_upload_file(upload_dir, rel)
         bad = sorted(rel for rel, digest in manifest.items() if hashes.get(rel) != digest)
         if bad:
             return _refuse(
                 base,
-                f"manifest mismatch; sha256 differs for {', '.join(bad[:5])}"
-                + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
-                + " (partial or corrupted transfer: upload again)",
+                f"manifest mismatch; sha256 differs for {_some(bad)} "
+                "(partial or corrupted transfer: upload again)",
                 files,
             )
     return Upload(

@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import stat
 import time
 from pathlib import Path
 from typing import Any
 
 from bridge_pipeline.core.atomic import TMP_MARK
-from bridge_pipeline.core.landing import READY_FILE, Upload, inspect_upload
+from bridge_pipeline.core.landing import READY_FILE, Upload, inspect_upload, link_refusal
 
 __all__ = ["PollResult", "ScanState", "defer", "plan_scan", "poll_landing", "upload_signature"]
 
@@ -51,7 +52,7 @@ def upload_signature(upload_dir: Path) -> str | None:
         d = os.lstat(upload_dir)
     except FileNotFoundError:
         return None
-    if not os.path.isdir(upload_dir) or os.path.islink(upload_dir):
+    if not stat.S_ISDIR(d.st_mode):  # a link (refused, never followed) or a file
         return f"link:{d.st_mtime_ns}:{d.st_ino}"
     try:
         r = os.lstat(upload_dir / READY_FILE)
@@ -211,14 +212,7 @@ def _inspect_candidate(landing_root: Path, rel: str) -> Upload:
     """:func:`inspect_upload`, or a refusal for a bridge folder that is a link."""
     path = landing_root / rel
     if "/" not in rel:  # a linked bridge folder: its dates are never listed
-        return Upload(
-            path=path,
-            bridge=rel,
-            date="*",
-            state="invalid",
-            reason=f"{path} is a symbolic link (to {os.readlink(path)}); bridge and upload "
-            "folders must be real folders inside the landing zone",
-        )
+        return Upload(path=path, bridge=rel, date="*", state="invalid", reason=link_refusal(path))
     return inspect_upload(path)
 
 

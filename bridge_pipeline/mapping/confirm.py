@@ -65,10 +65,6 @@ class Support:
     confirmed: bool
     reason: str  # why it is a candidate ("" when confirmed)
 
-    @property
-    def share(self) -> float:
-        return len(self.detecting) / len(self.looking) if self.looking else 0.0
-
 
 def defect_samples(defect: MappedDefect, limit: int = MAX_SAMPLES) -> np.ndarray:
     """Up to ``limit`` of the defect's lifted points, spread evenly (local frame, m)."""

@@ -178,7 +178,7 @@ def defects3d_table(
 ) -> pd.DataFrame:
     """The ``defects3d.parquet`` table of merged defects (see DEFECTS3D_COLUMNS); with
     ``support`` (:func:`~bridge_pipeline.mapping.confirm.confirm_defects`) the photos
-    that look at and detect each defect, and (candidates) ``confirm_reason``."""
+    that look at and detect each defect."""
     el = _element_rows(elements)
     rows = []
     georef = bool(georeference is not None and getattr(georeference, "georeferenced", False))
@@ -228,11 +228,9 @@ def defects3d_table(
                 "score": max(o.score for o in d.observations),
                 "views_looking": len(support[i].looking) if support else 0,
                 "views_detecting": len(support[i].detecting) if support else 0,
-                "confirm_reason": support[i].reason if support else "",
             }
         )
-    columns = list(CANDIDATES_COLUMNS if key_prefix != "M" else DEFECTS3D_COLUMNS)
-    df = pd.DataFrame(rows, columns=columns)
+    df = pd.DataFrame(rows, columns=list(DEFECTS3D_COLUMNS))
     df["aashto_element"] = df["aashto_element"].astype("Int64")
     for c in ("n_views", "length_views", "best_image_defect_id", "epsg"):
         df[c] = df[c].astype("int64")
@@ -250,6 +248,19 @@ def defects3d_table(
     return df
 
 
+def candidates_table(
+    defects: list[MappedDefect],
+    support: list[Support],
+    elements: pd.DataFrame | None = None,
+    georeference: Any = None,
+) -> pd.DataFrame:
+    """The ``candidates.parquet`` table (CANDIDATES_COLUMNS): the defects3d columns of the
+    unconfirmed defects, keys ``C0001``..., and why each is unconfirmed."""
+    df = defects3d_table(defects, elements, georeference, support, key_prefix="C")
+    df["confirm_reason"] = pd.Series([s.reason for s in support], dtype=str)
+    return df[list(CANDIDATES_COLUMNS)]
+
+
 def read_defects3d(stage_dir: Path) -> pd.DataFrame:
     return pd.read_parquet(Path(stage_dir) / DEFECTS3D_FILE)
 
@@ -263,10 +274,9 @@ def read_candidates(stage_dir: Path) -> pd.DataFrame:
 
 
 def _confirmation_summary(cfg: MappingConfig, support: list[Support], seconds: float) -> dict:
-    reasons = {"too_few_views": 0, "low_share": 0}
-    for s in support:
-        if not s.confirmed:
-            reasons["too_few_views" if "needed;" in s.reason else "low_share"] += 1
+    unconfirmed = [s for s in support if not s.confirmed]
+    too_few = sum(len(s.detecting) < cfg.confirm_min_views for s in unconfirmed)
+    reasons = {"too_few_views": too_few, "low_share": len(unconfirmed) - too_few}
     return {
         "rule": (
             f"detected in >= {cfg.confirm_min_views} photos and in >= "
@@ -274,8 +284,8 @@ def _confirmation_summary(cfg: MappingConfig, support: list[Support], seconds: f
             f"crack's width >= {cfg.confirm_min_width_gsd} px or the area >= "
             f"{cfg.confirm_min_area_px:.0f} px"
         ),
-        "confirmed": sum(s.confirmed for s in support),
-        "candidates": len(support) - sum(s.confirmed for s in support),
+        "confirmed": len(support) - len(unconfirmed),
+        "candidates": len(unconfirmed),
         "candidates_by_reason": reasons,
         "seconds": round(seconds, 3),
     }
@@ -506,17 +516,15 @@ def run_mapping(
     t3 = time.perf_counter()
     support = confirm_defects(merged, views, cloud, cfg, mask_reader(Path(defects_dir)))
     t_confirm = time.perf_counter() - t3
-    confirmed = [(d, s) for d, s in zip(merged, support, strict=True) if s.confirmed]
-    unconfirmed = [(d, s) for d, s in zip(merged, support, strict=True) if not s.confirmed]
-    merged = [d for d, _ in confirmed]
-    df = defects3d_table(merged, elements, model.georeference, [s for _, s in confirmed])
-    candidates = defects3d_table(
-        [d for d, _ in unconfirmed],
+    kept = [s.confirmed for s in support]
+    candidates = candidates_table(
+        [d for d, k in zip(merged, kept, strict=True) if not k],
+        [s for s, k in zip(support, kept, strict=True) if not k],
         elements,
         model.georeference,
-        [s for _, s in unconfirmed],
-        key_prefix="C",
     )
+    merged = [d for d, k in zip(merged, kept, strict=True) if k]
+    df = defects3d_table(merged, elements, model.georeference, [s for s in support if s.confirmed])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_file(out_dir / DEFECTS3D_FILE) as tmp:

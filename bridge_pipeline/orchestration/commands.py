@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from bridge_pipeline.core.landing import default_landing_root, inspect_upload
-from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore, default_store_root
+from bridge_pipeline.core.store import LocalArtifactStore, default_store_root
 
 log = logging.getLogger(__name__)
 
@@ -62,26 +62,6 @@ def _instance():
     return instance
 
 
-_ACTIVE = ("QUEUED", "NOT_STARTED", "STARTING", "STARTED", "CANCELING")
-
-
-def active_runs(instance, key: InspectionKey) -> list:
-    """Runs of ``key`` on the instance that are queued or running (any launcher)."""
-    from dagster import DagsterRunStatus, RunsFilter
-
-    return list(
-        instance.get_runs(
-            filters=RunsFilter(
-                statuses=[DagsterRunStatus[s] for s in _ACTIVE],
-                tags={
-                    "dagster/partition/bridge": key.bridge,
-                    "dagster/partition/inspection_date": key.date,
-                },
-            )
-        )
-    )
-
-
 def step_error_text(err) -> str:
     """What went wrong in a failed step, for an operator: the underlying error (not
     Dagster's "Error occurred while executing op") and what to do about it."""
@@ -124,7 +104,7 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     """
     from bridge_pipeline.definitions import build_definitions
     from bridge_pipeline.orchestration.partitions import register_inspection
-    from bridge_pipeline.orchestration.runs import reap_dead_runs
+    from bridge_pipeline.orchestration.runs import inspection_runs_in_flight, reap_dead_runs
 
     upload_dir = Path(upload_dir).absolute()
     upload = inspect_upload(upload_dir)
@@ -139,7 +119,7 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     else:
         key = register_inspection(instance, upload.bridge, upload.date)
     store_root = Path(store_root or default_store_root()).absolute()
-    busy = active_runs(instance, key)
+    busy = inspection_runs_in_flight(instance, key.bridge, key.date)
     if busy:
         raise ValueError(
             f"inspection {key} already has a run in progress ({busy[0].run_id}, "
@@ -151,7 +131,11 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
 
 
 def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict:
-    from bridge_pipeline.orchestration.partitions import inspection_tags, partition_key
+    from bridge_pipeline.orchestration.partitions import (
+        UPLOAD_HASH_TAG,
+        inspection_tags,
+        partition_key,
+    )
     from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
     from bridge_pipeline.orchestration.runs import process_tags
 
@@ -172,7 +156,7 @@ def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict
         run_config={"loggers": {"console": {"config": {"log_level": "INFO"}}}},
         tags={
             **inspection_tags(key),
-            "bridge_pipeline/upload_hash": upload.content_hash,
+            UPLOAD_HASH_TAG: upload.content_hash,
             "bridge_pipeline/source": "cli",
             **process_tags(),
         },

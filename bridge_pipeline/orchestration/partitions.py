@@ -22,6 +22,7 @@ __all__ = [
     "BRIDGE_DIM",
     "DATE_DIM",
     "INSPECTION_TAG",
+    "UPLOAD_HASH_TAG",
     "bridge_partitions",
     "date_partitions",
     "inspection_key",
@@ -44,6 +45,8 @@ inspection_partitions = MultiPartitionsDefinition(
 # Every run of an inspection carries it: the run queue (dagster.yaml) runs at most one run
 # per value at a time, and `bridge-pipeline process` refuses while one is in progress.
 INSPECTION_TAG = "bridge_pipeline/inspection"
+# The content hash of the upload a run processes (sensor and `bridge-pipeline process`).
+UPLOAD_HASH_TAG = "bridge_pipeline/upload_hash"
 
 
 def inspection_tags(key: InspectionKey) -> dict[str, str]:

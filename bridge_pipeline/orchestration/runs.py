@@ -17,7 +17,14 @@ import socket
 
 from dagster import DagsterInstance, DagsterRun, DagsterRunStatus, RunsFilter
 
-__all__ = ["RUN_HOST_TAG", "RUN_PID_TAG", "dead_runs", "process_tags", "reap_dead_runs"]
+__all__ = [
+    "RUN_HOST_TAG",
+    "RUN_PID_TAG",
+    "dead_runs",
+    "inspection_runs_in_flight",
+    "process_tags",
+    "reap_dead_runs",
+]
 
 RUN_HOST_TAG = "bridge_pipeline/host"
 RUN_PID_TAG = "bridge_pipeline/pid"
@@ -27,6 +34,24 @@ IN_FLIGHT = (
     DagsterRunStatus.STARTING,
     DagsterRunStatus.STARTED,
 )
+
+
+def inspection_runs_in_flight(
+    instance: DagsterInstance,
+    bridge: str,
+    date: str,
+    *,
+    tags: dict[str, str] | None = None,
+    limit: int | None = None,
+) -> list[DagsterRun]:
+    """Queued or running runs (any launcher) of the inspection's partition, with ``tags``."""
+    partition = {"dagster/partition/bridge": bridge, "dagster/partition/inspection_date": date}
+    return list(
+        instance.get_runs(
+            filters=RunsFilter(statuses=list(IN_FLIGHT), tags={**partition, **(tags or {})}),
+            limit=limit,
+        )
+    )
 
 
 def process_tags() -> dict[str, str]:

@@ -14,10 +14,8 @@ from dagster import (
     AssetKey,
     AssetRecordsFilter,
     AssetSelection,
-    DagsterRunStatus,
     DefaultSensorStatus,
     RunRequest,
-    RunsFilter,
     SensorEvaluationContext,
     SensorResult,
     sensor,
@@ -38,6 +36,7 @@ from bridge_pipeline.orchestration.jobs import (
 from bridge_pipeline.orchestration.partitions import (
     BRIDGE_DIM,
     DATE_DIM,
+    UPLOAD_HASH_TAG,
     bridge_partitions,
     date_partitions,
     inspection_tags,
@@ -45,16 +44,10 @@ from bridge_pipeline.orchestration.partitions import (
     partition_key,
 )
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
+from bridge_pipeline.orchestration.runs import inspection_runs_in_flight
 from bridge_pipeline.orchestration.staleness import scan_stale
 
 MAX_RUNS_PER_TICK = 20
-UPLOAD_HASH_TAG = "bridge_pipeline/upload_hash"
-_GOING = [
-    DagsterRunStatus.QUEUED,
-    DagsterRunStatus.NOT_STARTED,
-    DagsterRunStatus.STARTING,
-    DagsterRunStatus.STARTED,
-]
 
 
 def already_ingested(instance, key: InspectionKey, content_hash: str) -> str | None:
@@ -79,16 +72,8 @@ def already_ingested(instance, key: InspectionKey, content_hash: str) -> str | N
         version = (mat.tags or {}).get("dagster/data_version", "") if mat else ""
         if version == ingest_data_version(content_hash, FLIGHT_IMAGES_CODE_VERSION):
             return f"ingested by run {records[0].run_id}"
-    going = instance.get_runs(
-        filters=RunsFilter(
-            statuses=_GOING,
-            tags={
-                UPLOAD_HASH_TAG: content_hash,
-                "dagster/partition/bridge": key.bridge,
-                "dagster/partition/inspection_date": key.date,
-            },
-        ),
-        limit=1,
+    going = inspection_runs_in_flight(
+        instance, key.bridge, key.date, tags={UPLOAD_HASH_TAG: content_hash}, limit=1
     )
     return f"run {going[0].run_id} is processing it" if going else None
 

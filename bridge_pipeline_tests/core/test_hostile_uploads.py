@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import errno
 import os
-import threading
 from pathlib import Path
 
 import pandas as pd
@@ -22,29 +21,10 @@ from bridge_pipeline.core.landing import (
 from bridge_pipeline.core.scan import ScanState, poll_landing
 from bridge_pipeline.images import IngestError, ingest_upload
 from bridge_pipeline_tests.factories import make_upload, write_jpeg
-from bridge_pipeline_tests.fixtures.hostile import CASES, build_case, outside_world
+from bridge_pipeline_tests.fixtures.hostile import CASES, build_case, outside_world, within
 
 SENSOR_CASES = [c for c in CASES if c.refused_by == "sensor"]
 INGEST_CASES = [c for c in CASES if c.refused_by == "ingest"]
-
-
-def _within(seconds: float, fn, *args):
-    """``fn(*args)``, failing the test (not hanging it) if it does not return in time."""
-    out: dict = {}
-
-    def target():
-        try:
-            out["value"] = fn(*args)
-        except BaseException as exc:  # handed to the test's thread
-            out["error"] = exc
-
-    t = threading.Thread(target=target, daemon=True)
-    t.start()
-    t.join(seconds)
-    assert not t.is_alive(), f"{fn.__name__} did not return within {seconds} s (hangs)"
-    if "error" in out:
-        raise out["error"]
-    return out["value"]
 
 
 @pytest.mark.parametrize("case", SENSOR_CASES, ids=lambda c: c.name)
@@ -53,12 +33,12 @@ def test_each_hostile_upload_is_refused_with_the_file_named(case, tmp_path):
     up = build_case(case, tmp_path / "landing", outside, "BR-H", "2026-05-01")
     if case.name == "linked_bridge_folder":
         state = ScanState()
-        poll = _within(30, poll_landing, tmp_path / "landing", state)
+        poll = within(30, poll_landing, tmp_path / "landing", state)
         (refused,) = poll.invalid
         assert poll.ready == [] and refused.bridge == "BR-H"
         assert "symbolic link" in refused.reason and str(up) in refused.reason
         return
-    upload = _within(30, inspect_upload, up)
+    upload = within(30, inspect_upload, up)
     assert upload.state == "invalid", upload
     assert case.expect in upload.reason and case.names in upload.reason
 
@@ -86,7 +66,7 @@ def test_the_sensor_scan_refuses_links_and_reads_nothing_behind_them(tmp_path):
     good = make_upload(landing, "BR-OK", "2026-05-01")
     for i, c in enumerate(SENSOR_CASES):
         build_case(c, landing, outside, f"BR-H{i:02d}", "2026-05-01")
-    poll = _within(60, poll_landing, landing, ScanState())
+    poll = within(60, poll_landing, landing, ScanState())
     assert [u.path for u in poll.ready] == [good]
     assert len(poll.invalid) == len(SENSOR_CASES)
     # Nothing of the outside files reached the result, and a second tick stays quiet.
@@ -107,7 +87,7 @@ def test_files_are_opened_without_following_links(tmp_path):
         with pytest.raises(UnsafeFileError), open_upload_file(up, rel):
             pass
     with pytest.raises(UnsafeFileError):
-        _within(10, sha256_file, up / "pipe.jpg")
+        within(10, sha256_file, up / "pipe.jpg")
 
 
 @pytest.mark.parametrize("case", INGEST_CASES, ids=lambda c: c.name)

@@ -171,20 +171,11 @@ def test_a_broken_gauge_file_does_not_stop_mask_widths(instance, tmp_path, damag
 def test_damage_cubes_and_exports_from_the_mapped_crack(instance, tmp_path, damage_store):
     import ifcopenshell
 
-    from bridge_pipeline.orchestration.assets import (
-        damage_cubes,
-        gis_layers,
-        ifc_export,
-        inspection_report,
-        mapped_defects,
-        revit_csv,
-    )
-
     store, key, girder, _ = damage_store
     result = _materialize(
         instance,
         tmp_path,
-        [mapped_defects, damage_cubes, ifc_export, revit_csv, gis_layers, inspection_report],
+        _record_assets(),
     )
     assert result.success
     cubes = pd.read_parquet(store.stage_dir(key, "damage_cubes") / "damage_cubes.parquet")
@@ -251,14 +242,6 @@ def test_the_crack_both_photos_show_is_confirmed_by_both(instance, tmp_path, dam
 def test_a_crack_one_of_two_photos_shows_is_a_candidate_not_in_the_record(
     instance, tmp_path, damage_store
 ):
-    from bridge_pipeline.orchestration.assets import (
-        damage_cubes,
-        gis_layers,
-        ifc_export,
-        inspection_report,
-        mapped_defects,
-        revit_csv,
-    )
 
     store, key, _, (p0, p1) = damage_store
     # Rewrite the defect stage: the same two photos, the crack marked in the first only
@@ -274,7 +257,7 @@ def test_a_crack_one_of_two_photos_shows_is_a_candidate_not_in_the_record(
     result = _materialize(
         instance,
         tmp_path,
-        [mapped_defects, damage_cubes, ifc_export, revit_csv, gis_layers, inspection_report],
+        _record_assets(),
     )
     assert result.success
     folder = store.stage_dir(key, "mapped_defects")
@@ -293,6 +276,20 @@ def test_a_crack_one_of_two_photos_shows_is_a_candidate_not_in_the_record(
     page = (store.stage_dir(key, "inspection_report") / "index.html").read_text()
     assert "1 unconfirmed candidates" in page and "C0001" in page
     assert "detected in 1 photo(s), 2 needed" in page
+
+
+def _record_assets():
+    """mapped_defects and every asset of the record after it."""
+    from bridge_pipeline.orchestration.assets import (
+        damage_cubes,
+        gis_layers,
+        ifc_export,
+        inspection_report,
+        mapped_defects,
+        revit_csv,
+    )
+
+    return [mapped_defects, damage_cubes, ifc_export, revit_csv, gis_layers, inspection_report]
 
 
 def _cams(store, key):

@@ -18,12 +18,10 @@ import threading
 from pathlib import Path
 
 import pytest
-from dagster import build_sensor_context
 
-from bridge_pipeline.orchestration.resources import LandingZone
-from bridge_pipeline.orchestration.sensors import flight_upload_sensor
 from bridge_pipeline_tests.factories import make_upload
-from bridge_pipeline_tests.fixtures.hostile import CASES, build_case, outside_world
+from bridge_pipeline_tests.fixtures.hostile import CASES, build_case, outside_world, within
+from bridge_pipeline_tests.orchestration.test_sensor import _tick as sensor_tick
 
 pytestmark = pytest.mark.slow
 
@@ -42,22 +40,8 @@ sys.addaudithook(_audit)  # audit hooks cannot be removed; it records only while
 
 
 def _tick(instance, landing: Path, cursor: str | None):
-    ctx = build_sensor_context(
-        instance=instance, cursor=cursor, resources={"landing": LandingZone(root=str(landing))}
-    )
-    out: dict = {}
-
-    def run() -> None:
-        out["result"] = flight_upload_sensor(ctx)
-
-    t = threading.Thread(target=run, daemon=True)
-    t.start()
-    t.join(60)
-    assert not t.is_alive(), "a sensor tick did not return within 60 s (hangs)"
-    result = out["result"]
-    for req in result.dynamic_partitions_requests:
-        instance.add_dynamic_partitions(req.partitions_def_name, list(req.partition_keys))
-    return result, ctx
+    # a hung tick fails the test instead of hanging it
+    return within(60, sensor_tick, instance, landing, cursor)
 
 
 def _sensor_cases():
@@ -91,7 +75,7 @@ def test_two_hundred_uploads_twenty_hostile_through_the_sensor(instance, tmp_pat
         quiet = 0
         capfd.readouterr()
         for _ in range(40):
-            result, _ctx = _tick(instance, landing, cursor)
+            result = _tick(instance, landing, cursor)
             cursor = result.cursor
             requests += result.run_requests
             captured = capfd.readouterr()  # the tick's log, as the daemon's would show it
