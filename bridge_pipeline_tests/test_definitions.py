@@ -24,7 +24,7 @@ def test_definitions_load_and_validate():
     assert {"flight_images", "sparse_reconstruction", "dense_reconstruction"} <= in_job
     assert {"georeferenced_cloud", "defect_masks", "growth_diffs"} <= in_job
     assert {"mapped_defects", "damage_cubes", "ifc_export", "revit_csv", "gis_layers"} <= in_job
-    assert "element_labels" not in in_job  # on demand until dense covers the deck
+    assert "element_labels" in in_job  # every run names the elements (or says no bridge)
 
 
 def test_every_stage_asset_uses_the_inspection_partitions():

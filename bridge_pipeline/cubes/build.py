@@ -717,6 +717,7 @@ def build_damage_cubes(
     previous: PreviousCubes | None = None,
     config: CubesConfig | None = None,
     image_suffix: Mapping[str, str] | None = None,
+    no_bridge: str | None = None,
 ) -> CubesResult:
     """Damage cubes and the element condition record of one inspection.
 
@@ -745,6 +746,10 @@ def build_damage_cubes(
     image_suffix : mapping of str to str, optional
         Photo name (stem) -> file name with extension, for ``original_image``; a name
         not in it gets ``config.default_image_ext``.
+    no_bridge : str, optional
+        Why the element stage found no bridge in the flight (``element_labels``). The
+        summary says so, and no previous defect is declared "not found again": the
+        flight did not look at the bridge.
 
     Returns
     -------
@@ -837,9 +842,8 @@ def build_damage_cubes(
         infos, cubes, bridge_id=bridge_id, inspection_date=inspection_date
     )
     matched_prev = set(matched.values())
-    not_found = pdf.iloc[[j for j in range(len(pdf)) if j not in matched_prev]].reset_index(
-        drop=True
-    )
+    lost = [] if no_bridge else [j for j in range(len(pdf)) if j not in matched_prev]
+    not_found = pdf.iloc[lost].reset_index(drop=True)
     summary = _summary(
         bridge_id=bridge_id,
         inspection_date=inspection_date,
@@ -855,6 +859,7 @@ def build_damage_cubes(
         capped=capped,
         high=high,
     )
+    summary["no_bridge"] = no_bridge
     log.info(
         "%s %s: %d defects (%d matched, %d new, %d grown), %d not found again",
         bridge_id,

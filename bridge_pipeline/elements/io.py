@@ -1,5 +1,11 @@
 """Stage entry point: read the georeferenced cloud, segment, write the labelled outputs.
 
+When the automatic path finds no bridge in the cloud (no deck top above the terrain, or
+nothing under it: a flight over terrain, a beach, a car park) and no recipe is given,
+the stage still writes its outputs, with every point off the bridge and no element, and
+its summary says ``"bridge_found": false`` and why (:func:`no_bridge_reason`). The later
+stages read that: no defect enters the record and no condition state is given.
+
 Outputs in ``out_dir`` (an empty folder the store swaps in): ``labelled_local.ply``,
 ``labelled.las`` (LAS 1.4, ASPRS classes, extra dimension ``element_id``, CRS as WKT),
 ``elements.parquet`` / ``elements.csv`` (element table), ``elements.json`` (summary),
@@ -19,6 +25,7 @@ import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.elements.auto import AutoSegmentError
 from bridge_pipeline.elements.recipe import (
     ElementLabel,
     Recipe,
@@ -26,13 +33,19 @@ from bridge_pipeline.elements.recipe import (
     load_recipe,
     parse_recipe,
 )
-from bridge_pipeline.elements.segment import ElementsConfig, PreviousLabels, segment
+from bridge_pipeline.elements.segment import (
+    ElementsConfig,
+    PreviousLabels,
+    Segmentation,
+    segment,
+)
 
 __all__ = [
     "ELEMENTS_SUMMARY_FILE",
     "EMPTY_ELEMENTS",
     "ElementsResult",
     "InspectionCloud",
+    "no_bridge_reason",
     "previous_in_frame",
     "read_inspection_cloud",
     "read_labelled",
@@ -290,7 +303,12 @@ def run_elements(
         pgeo = _georeference(previous_sparse_dir)
         porigin = np.asarray(pgeo.origin_crs_m, float) if pgeo and pgeo.origin_crs_m else None
         previous = previous_in_frame(Path(previous_dir), porigin, origin)
-    seg = segment(xyz, normals, recipe=recipe, previous=previous, config=config)
+    no_bridge = None
+    try:
+        seg = segment(xyz, normals, recipe=recipe, previous=previous, config=config)
+    except AutoSegmentError as exc:
+        no_bridge = f"no bridge found in the point cloud: {exc}"
+        seg = _no_elements(len(xyz))
 
     out_dir.mkdir(parents=True, exist_ok=True)
     k = len(seg.elements)
@@ -310,7 +328,7 @@ def run_elements(
         offset,
     )
     files["las"] = LABELLED_LAS
-    df = pd.DataFrame(seg.table)
+    df = pd.DataFrame(seg.table) if seg.table else _EMPTY_TABLE
     with atomic_file(out_dir / TABLE_PARQUET) as tmp:
         df.to_parquet(tmp, index=False)
     with atomic_file(out_dir / TABLE_CSV) as tmp:
@@ -328,6 +346,8 @@ def run_elements(
     counts = np.bincount(seg.labels[seg.labels >= 0], minlength=k) if k else np.zeros(0, int)
     summary = {
         "method": seg.method,
+        "bridge_found": no_bridge is None,
+        "no_bridge_reason": no_bridge,
         "recipe_hash": recipe.hash if recipe else None,
         "recipe_source": recipe_source,
         "carry_over_share": round(seg.carry_over_share, 6),
@@ -345,6 +365,44 @@ def run_elements(
     }
     write_text_atomic(out_dir / ELEMENTS_SUMMARY_FILE, json.dumps(summary, indent=1))
     return ElementsResult(out_dir=out_dir, summary=summary, table=seg.table)
+
+
+def _no_elements(n: int) -> Segmentation:
+    return Segmentation(
+        labels=np.full(n, -1, np.int32),
+        class_code=np.full(n, 1, np.uint8),
+        elements=[],
+        table=[],
+        method="none",
+        carry_over_share=0.0,
+    )
+
+
+# The element table's columns (segment.element_table), for a table with no rows.
+_EMPTY_TABLE = pd.DataFrame(
+    {
+        "element_index": pd.Series(dtype="int64"),
+        **{c: pd.Series(dtype=str) for c in ("element_id", "name", "type")},
+        "aashto_element": pd.Series(dtype="Int64"),
+        "unit": pd.Series(dtype=str),
+        **{c: pd.Series(dtype=float) for c in ("quantity", "quantity_metric")},
+        "metric_unit": pd.Series(dtype=str),
+        "point_count": pd.Series(dtype="int64"),
+    }
+)
+
+
+def no_bridge_reason(elements_dir: str | Path | None) -> str | None:
+    """Why the element stage found no bridge, or None (a bridge, or no such stage)."""
+    if elements_dir is None:
+        return None
+    path = Path(elements_dir) / ELEMENTS_SUMMARY_FILE
+    if not path.is_file():
+        return None
+    summary = json.loads(path.read_text(encoding="utf-8"))
+    if summary.get("bridge_found", True):
+        return None
+    return str(summary.get("no_bridge_reason") or "no bridge found in the point cloud")
 
 
 def recipe_change(labelled_dir: str | Path, recipe_path: str | Path) -> str | None:

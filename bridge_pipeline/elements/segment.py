@@ -79,7 +79,8 @@ class Segmentation:
     elements : list of ElementLabel
     table : list of dict
         One row per element (see :func:`element_table`).
-    method : {"auto", "recipe"}
+    method : {"auto", "recipe", "none"}
+        ``"none"``: no bridge found (written by :func:`~bridge_pipeline.elements.run_elements`).
     carry_over_share : float
         Share of points whose label came from the previous inspection.
     """

@@ -111,6 +111,10 @@ class MappingConfig(HashedConfig):
         surface, at least 3 px) to enough of the defect's projected samples.
     confirm_mask_share : float
         The share of the projected samples that must have a marked pixel that close.
+    confirm_on_element : bool
+        When the cloud is labelled (``element_labels``), a defect on no bridge element
+        (terrain, vegetation, or a part of the bridge the labelling left out) is a
+        candidate, not part of the record; with no bridge found, every defect is.
     """
 
     method: Literal["zbuffer", "nearest"] = "zbuffer"
@@ -138,6 +142,7 @@ class MappingConfig(HashedConfig):
     confirm_min_area_px: float = 64.0
     confirm_radius_mm: float = 30.0
     confirm_mask_share: float = 0.3
+    confirm_on_element: bool = True
 
     HASH_DIGITS: ClassVar[int] = 16
 

@@ -23,6 +23,11 @@ The photos that see and resolve the defect, with those that detect it, are its
 detect it and they are at least ``confirm_min_share`` of its looking views. The others
 are *candidates*: kept, with the reason, and shown as unconfirmed, but not part of the
 record (damage cubes, condition states, exports).
+
+On a labelled cloud (``element_labels``), a confirmed defect that lies on no bridge element
+is a candidate too (``confirm_on_element``, :func:`require_element`): a bridge record holds
+defects of bridge elements, and one on the terrain or a tree is a false detection, or sits
+on a part of the bridge the labelling missed (the reason says which to check).
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ class Support:
     detecting: tuple[str, ...]  # photos that detect it
     confirmed: bool
     reason: str  # why it is a candidate ("" when confirmed)
+    kind: str = ""  # "too_few_views", "low_share", "off_element" ("" when confirmed)
 
 
 def defect_samples(defect: MappedDefect, limit: int = MAX_SAMPLES) -> np.ndarray:
@@ -214,19 +220,41 @@ def confirm_defects(
     for look, det in zip(looking, detecting, strict=True):
         look = look | det
         share = len(det) / len(look) if look else 0.0
+        kind = ""
         if len(det) < cfg.confirm_min_views:
+            kind = "too_few_views"
             reason = (
                 f"detected in {len(det)} photo(s), {cfg.confirm_min_views} needed; "
                 f"{len(look)} photo(s) see it at adequate resolution"
             )
         elif share < cfg.confirm_min_share:
+            kind = "low_share"
             reason = (
                 f"detected in {len(det)} of the {len(look)} photos that see it at adequate "
                 f"resolution ({100 * share:.0f} %, {100 * cfg.confirm_min_share:.0f} % needed)"
             )
         else:
             reason = ""
-        out.append(Support(tuple(sorted(look)), tuple(sorted(det)), not reason, reason))
+        out.append(Support(tuple(sorted(look)), tuple(sorted(det)), not reason, reason, kind))
+    return out
+
+
+def require_element(
+    defects: Sequence[MappedDefect], support: Sequence[Support], no_bridge: str | None
+) -> list[Support]:
+    """Confirmed defects on no element become candidates (``no_bridge``: the element
+    stage found no bridge, and says why)."""
+    out = []
+    for d, s in zip(defects, support, strict=True):
+        if s.confirmed and d.element_index < 0:
+            reason = (
+                f"{no_bridge}: no defect enters the record"
+                if no_bridge
+                else "on no bridge element (terrain, vegetation, or a part of the bridge the "
+                "element labelling left out: check element_labels or add elements.yaml)"
+            )
+            s = dataclasses.replace(s, confirmed=False, reason=reason, kind="off_element")
+        out.append(s)
     return out
 
 

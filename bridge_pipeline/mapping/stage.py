@@ -29,7 +29,12 @@ from bridge_pipeline.core.imagefile import write_image_atomic
 from bridge_pipeline.core.workers import n_workers as count_workers
 from bridge_pipeline.core.workers import one_thread_per_process
 from bridge_pipeline.mapping.config import CODE_VERSION, MappingConfig
-from bridge_pipeline.mapping.confirm import Support, confirm_defects, mask_reader
+from bridge_pipeline.mapping.confirm import (
+    Support,
+    confirm_defects,
+    mask_reader,
+    require_element,
+)
 from bridge_pipeline.mapping.gauges import (
     GAUGES_FILE,
     GaugeError,
@@ -84,6 +89,12 @@ def load_cloud(cloud_dir: Path, elements_dir: Path | None) -> tuple[Cloud, str]:
     except FileNotFoundError as exc:
         raise MappingError(str(exc)) from exc
     return Cloud(np.ascontiguousarray(c.xyz), c.element_index), c.source
+
+
+def _no_bridge(elements_dir: Path | None) -> str | None:
+    from bridge_pipeline.elements.io import no_bridge_reason
+
+    return no_bridge_reason(elements_dir)
 
 
 def _read_mask(path: Path) -> np.ndarray:
@@ -273,10 +284,12 @@ def read_candidates(stage_dir: Path) -> pd.DataFrame:
     return pd.read_parquet(path)
 
 
+_CANDIDATE_KINDS = ("too_few_views", "low_share", "off_element")
+
+
 def _confirmation_summary(cfg: MappingConfig, support: list[Support], seconds: float) -> dict:
     unconfirmed = [s for s in support if not s.confirmed]
-    too_few = sum(len(s.detecting) < cfg.confirm_min_views for s in unconfirmed)
-    reasons = {"too_few_views": too_few, "low_share": len(unconfirmed) - too_few}
+    reasons = {k: sum(s.kind == k for s in unconfirmed) for k in _CANDIDATE_KINDS}
     return {
         "rule": (
             f"detected in >= {cfg.confirm_min_views} photos and in >= "
@@ -515,6 +528,9 @@ def run_mapping(
     )
     t3 = time.perf_counter()
     support = confirm_defects(merged, views, cloud, cfg, mask_reader(Path(defects_dir)))
+    no_bridge = _no_bridge(elements_dir) if cloud_source == "element_labels" else None
+    if cloud_source == "element_labels" and cfg.confirm_on_element:
+        support = require_element(merged, support, no_bridge)
     t_confirm = time.perf_counter() - t3
     kept = [s.confirmed for s in support]
     candidates = candidates_table(
@@ -555,6 +571,7 @@ def run_mapping(
         "width_method": _width_method_label(cfg, images_dir, photos_missing),
         "width_calibration": gauge_summary,
         "cloud_source": cloud_source,
+        "no_bridge": no_bridge,
         "cloud_points": len(cloud.xyz),
         "georeferenced": bool(geo.georeferenced),
         "epsg": geo.epsg,

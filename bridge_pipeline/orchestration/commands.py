@@ -131,6 +131,7 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
 
 
 def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict:
+    from bridge_pipeline.elements.io import no_bridge_reason
     from bridge_pipeline.orchestration.partitions import (
         UPLOAD_HASH_TAG,
         inspection_tags,
@@ -170,12 +171,20 @@ def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict
     for e in failures:
         err = e.step_failure_data.error if e.step_failure_data else None
         print(f"  error in {e.step_key}: {step_error_text(err)}")
+    no_bridge = no_bridge_reason(store_root / key.bridge / key.date / "element_labels")
+    if no_bridge:
+        print(
+            f"  {no_bridge}.\n  The inspection has no damage cubes and no condition states; "
+            "check that the upload is of a bridge and that the flight looked under the deck, "
+            f"or name the elements in {store_root / key.bridge / 'elements.yaml'}"
+        )
     return {
         "run_id": result.run_id,
         "success": result.success,
         "inspection": str(key),
         "folder": str(store_root / key.bridge / key.date),
         "seconds": round(time.perf_counter() - t0, 1),
+        "no_bridge": no_bridge,
     }
 
 

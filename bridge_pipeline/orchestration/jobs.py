@@ -7,13 +7,6 @@ from dagster import AssetKey, AssetSelection, define_asset_job
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.staleness import InputCheck
 
-# Materialized on demand (launchpad, backfills), not by the per-upload job: on the sample
-# flight's dense cloud the automatic element path now runs (the sparse stage levels the
-# model with the gimbal angles) and names most elements, but still misses girders, and
-# where it fails the run would stop before the defects are mapped (docs/elements.md,
-# "In the pipeline").
-ON_DEMAND = ("element_labels",)
-
 # Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset
 # tags do not reach runs, and the run queue's tag_concurrency_limits (dagster.yaml) read
 # run tags: every run that includes such an asset carries it (run_tags_for).
@@ -21,19 +14,18 @@ HEAVY_TAG = "bridge_pipeline/heavy"
 
 inspection_job = define_asset_job(
     "inspection_job",
-    selection=AssetSelection.all() - AssetSelection.assets(*ON_DEMAND),
+    selection=AssetSelection.all(),
     # partitioned by bridge x inspection date, inferred from the assets
     # run monitoring fails a run still going after a day (its worker died unnoticed)
     tags={"dagster/max_runtime": str(24 * 3600), HEAVY_TAG: "cpu"},
     description="Every stage for one inspection (bridge x date), from the upload to the "
-    f"exports, except {', '.join(ON_DEMAND)} (on demand).",
+    "exports.",
 )
 
 
 def inspection_targets(asset_graph) -> set[AssetKey]:
-    """The assets every inspection is expected to have: the job's selection."""
-    on_demand = {AssetKey(name) for name in ON_DEMAND}
-    return {k for k in asset_graph.materializable_asset_keys if k not in on_demand}
+    """The assets every inspection is expected to have: the job's selection (all)."""
+    return set(asset_graph.materializable_asset_keys)
 
 
 # What each asset reads of the previous inspection of the same bridge (outside Dagster's

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bridge_pipeline.elements.io import read_inspection_cloud
+from bridge_pipeline.elements.io import no_bridge_reason, read_inspection_cloud
 from bridge_pipeline.report.summary import make_thumbnail, worst_defects, write_report
 from bridge_pipeline.report.viewer import write_viewer
 
@@ -135,5 +135,6 @@ def run_report(
         viewer_href="viewer.html",
         files=files,
         candidates=candidates,
+        no_bridge=no_bridge_reason(elements_dir),
     )
     return ReportResult(out_dir, report, viewer, len(thumbs), len(cloud.xyz))

@@ -94,6 +94,7 @@ tr.defect td:first-child { padding-left: 22px; }
 .card h3 { font-size: 14px; margin: 0 0 4px; word-break: break-all; }
 .card p { margin: 3px 0; font-size: 13px; }
 .muted { color: #5a6270; }
+.alert { border: 2px solid #b3261e; background: #fdecea; padding: 8px 12px; border-radius: 6px; }
 .counts span { display: inline-block; margin-right: 18px; }
 .counts b { font-size: 18px; }
 footer { margin-top: 32px; color: #5a6270; font-size: 12px; }
@@ -519,6 +520,7 @@ def write_report(
     files: Mapping[str, str] | None = None,
     max_worst: int = 12,
     candidates: pd.DataFrame | None = None,
+    no_bridge: str | None = None,
 ) -> Path:
     """Write the inspection summary of one inspection as a self-contained HTML file.
 
@@ -549,6 +551,9 @@ def write_report(
     candidates : DataFrame, optional
         ``mapped_defects/candidates.parquet``: detections the photos did not confirm,
         listed as unconfirmed and kept out of every count and condition state.
+    no_bridge : str, optional
+        Why the element stage found no bridge in the flight: said at the top of the page,
+        which then explains the empty record.
 
     Returns
     -------
@@ -609,7 +614,7 @@ def write_report(
             (
                 "Unconfirmed candidates",
                 f"{len(candidates)} (not in the record: too few of the photos that see "
-                "the spot show them; listed below)",
+                "the spot show them, or they lie on no bridge element; listed below)",
             )
         )
     meta.append(
@@ -618,7 +623,18 @@ def write_report(
             " ".join(f"{_cs_badge(k)} {int((cs == k).sum())}" for k in (1, 2, 3, 4)),
         )
     )
+    if no_bridge:
+        meta.insert(4, ("Bridge elements", f"none: {text(no_bridge)}"))
     meta_rows = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in meta)
+    alert = (
+        f'<p class="alert" id="no-bridge"><b>No bridge found in this flight.</b> '
+        f"{text(no_bridge)}. The inspection has no damage cubes and no condition states; "
+        "what the detector marked is listed under the unconfirmed candidates. Check that "
+        "the upload is of a bridge and that the flight looked under the deck, or name the "
+        "elements in the bridge's elements.yaml.</p>"
+        if no_bridge
+        else ""
+    )
     link_html = (
         "<ul>"
         + "".join(f'<li><a href="{h}">{text(label)}</a></li>' for label, h in links)
@@ -641,6 +657,7 @@ def write_report(
 <header>
 <h1>{title}</h1>
 <table class="meta">{meta_rows}</table>
+{alert}
 </header>
 <section id="conditions">
 <h2>Element condition record</h2>
@@ -662,9 +679,9 @@ indented under their element.</p>
 <section id="candidates">
 <h2>Unconfirmed candidates</h2>
 <p class="muted">Detections that too few of the photos seeing their spot at adequate
-resolution show (mapped_defects/mapping.json states the rule). They are not defects of the
-record: not in the damage cubes, the condition states or the exports. Review them in the
-photos.</p>
+resolution show, or that lie on no bridge element (mapped_defects/mapping.json states the
+rule; each row says why). They are not defects of the record: not in the damage cubes, the
+condition states or the exports. Review them in the photos.</p>
 {_candidates_section(candidates)}
 </section>
 <section id="links">

@@ -382,3 +382,27 @@ def test_small_area_growth_is_written_in_cm2():
         "Stain-like area 26 cm2, efflorescence/rust? (CS2) on Deck; "
         "grown since 2022-05-01: area +6 cm2"
     )
+
+
+def test_a_flight_with_no_bridge_declares_no_defect_lost():
+    first = inspect(
+        [defect("M0001", crack_line(at(2, 0, 4.5), (1, 0, 0.2), 0.5), width_mm=0.35)],
+        "2022-05-01",
+        ORIGIN_A,
+    )
+    why = "no bridge found in the point cloud: no deck soffit found"
+    none = defects_frame([defect("M0001", crack_line(at(2, 0, 4.5), (1, 0, 0), 0.5))]).iloc[:0]
+
+    def empty(date, origin, previous=None, **kw):  # an inspection with no defect at all
+        return build_damage_cubes(
+            none, bridge_id="B1", inspection_date=date, georeference=georef(origin),
+            elements=elements_frame(origin), previous=previous, **kw,
+        )  # fmt: skip
+
+    second = empty("2023-05-01", ORIGIN_A, previous=prev(first), no_bridge=why)
+    assert second.cubes.empty and second.summary["no_bridge"] == why
+    assert second.summary["not_found_again"] == [] and second.not_found_again.empty
+    # the same empty record from a flight that did see the bridge: the defect is lost
+    third = empty("2023-05-01", ORIGIN_A, previous=prev(first))
+    assert third.summary["no_bridge"] is None
+    assert [d["defect_key"] for d in third.summary["not_found_again"]] == ["M0001"]

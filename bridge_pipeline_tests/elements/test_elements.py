@@ -245,3 +245,37 @@ def test_recipe_change_says_when_the_labels_no_longer_match_the_file(tmp_path):
     labelled("override", "abc")  # the launchpad's recipe does not read the file
     recipe.write_text(RECIPE_A)
     assert recipe_change(out, recipe) is None
+
+
+def test_a_flight_over_terrain_finds_no_bridge_and_says_why(tmp_path):
+    """A car park on a slope with a kerb and a parked van: no deck over a soffit."""
+    from bridge_pipeline.elements.io import no_bridge_reason
+
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(-20, 20, (40000, 2))
+    z = 0.08 * xy[:, 0] + rng.normal(0, 0.01, len(xy))  # 8 % slope: 3 m of relief
+    van = rng.uniform([-2, -1, 0], [2, 1, 2.2], (3000, 3))
+    van[:, 2] = 2.2 + 0.08 * van[:, 0]  # its roof, up-facing, 2.2 m above the ground
+    xyz = np.concatenate([np.column_stack([xy, z]), van])
+    nrm = np.tile([0.0, 0.0, 1.0], (len(xyz), 1))
+    _write_cloud(tmp_path / "cloud", xyz, nrm)
+    out = tmp_path / "out"
+    res = run_elements(tmp_path / "cloud", None, out)
+    assert res.summary["bridge_found"] is False and res.summary["element_count"] == 0
+    assert res.summary["method"] == "none"
+    reason = no_bridge_reason(out)
+    assert reason.startswith("no bridge found in the point cloud: ")
+    _, labels = read_labelled(out)
+    assert (labels == -1).all() and len(labels) == len(xyz)
+    table = __import__("pandas").read_parquet(out / "elements.parquet")
+    assert table.empty and {"element_index", "element_id", "aashto_element"} <= set(table)
+
+
+def test_a_bridge_cloud_is_a_bridge(tmp_path):
+    from bridge_pipeline.elements.io import no_bridge_reason
+
+    _, xyz, nrm, _ = _cloud("slab")
+    _write_cloud(tmp_path / "cloud", xyz, nrm)
+    res = run_elements(tmp_path / "cloud", None, tmp_path / "out")
+    assert res.summary["bridge_found"] is True and res.summary["no_bridge_reason"] is None
+    assert no_bridge_reason(tmp_path / "out") is None and no_bridge_reason(None) is None

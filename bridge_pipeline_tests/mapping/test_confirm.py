@@ -108,3 +108,24 @@ def test_photos_that_cannot_see_or_resolve_the_spot_do_not_count(scene):
     }
     (s,) = confirm_defects([d], views, cloud, MappingConfig(), {}.get)
     assert s.looking == ("A",)
+
+
+def test_on_a_labelled_cloud_a_defect_on_no_element_is_a_candidate(scene):
+    import dataclasses
+
+    from bridge_pipeline.mapping.confirm import require_element
+
+    cloud, views = scene
+    off = _crack("A")
+    on = dataclasses.replace(off, element_index=0)
+    masks = {n: _mask_with_crack(views[n], off) for n in ("A", "B")}
+    support = confirm_defects([off, on], views, cloud, MappingConfig(), masks.get)
+    assert all(s.confirmed for s in support)
+    s_off, s_on = require_element([off, on], support, None)
+    assert s_on == support[1]
+    assert not s_off.confirmed and s_off.kind == "off_element"
+    assert s_off.reason.startswith("on no bridge element")
+    assert s_off.detecting == support[0].detecting  # what the photos said is kept
+    why = "no bridge found in the point cloud: no deck soffit found"
+    s_off, s_on = require_element([off, on], support, why)
+    assert s_off.reason.startswith(why) and s_on.confirmed

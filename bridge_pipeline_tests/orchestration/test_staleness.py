@@ -208,22 +208,6 @@ def test_dense_code_version_reruns_dense_and_downstream_for_every_inspection(wor
     )
 
 
-def test_on_demand_asset_is_scanned_only_where_it_was_built(world):
-    world["run"](stand_in(), A, ["element_labels"])
-    assert pairs(world["scan"]()) == {  # mapped_defects now has a newer input on A
-        ("mapped_defects", "BR-1|2026-04-01"),
-        ("damage_cubes", "BR-1|2026-04-01"),
-        ("gis_layers", "BR-1|2026-04-01"),
-        ("ifc_export", "BR-1|2026-04-01"),
-        ("revit_csv", "BR-1|2026-04-01"),
-        ("inspection_report", "BR-1|2026-04-01"),
-    }
-    world["run"](stand_in(), A, sorted({a for a, _ in world["scan"]().pairs()}))
-    defs = stand_in(georeferenced_cloud="2")
-    got = {(a, p) for a, p in world["scan"](defs).pairs() if a == "element_labels"}
-    assert got == {("element_labels", "BR-1|2026-04-01")}  # never built for B: not requested
-
-
 def test_inspection_with_a_run_in_flight_is_left_alone_unless_its_process_died(world, instance):
     defs = stand_in(dense_reconstruction="2")
     job = defs.resolve_implicit_global_asset_job_def()
@@ -311,11 +295,7 @@ def dataclass_replace_defs(defs: Definitions, resources) -> Definitions:
     Definitions have."""
     from dagster import AssetSelection, define_asset_job
 
-    from bridge_pipeline.orchestration.jobs import ON_DEMAND
-
-    job = define_asset_job(
-        "inspection_job", selection=AssetSelection.all() - AssetSelection.assets(*ON_DEMAND)
-    )
+    job = define_asset_job("inspection_job", selection=AssetSelection.all())
     return Definitions(assets=list(defs.assets or []), jobs=[job], resources=resources)
 
 

@@ -180,3 +180,18 @@ def test_make_thumbnail(tmp_path, overlay):
         make_thumbnail(tmp_path / "nope.jpg", tmp_path / "n.jpg")
     with pytest.raises(ValueError, match="outside"):
         make_thumbnail(overlay, tmp_path / "o.jpg", bbox_px=(900, 900, 950, 950))
+
+
+def test_a_flight_with_no_bridge_says_so_at_the_top(tmp_path, inspection):
+    why = "no bridge found in the point cloud: no deck soffit found <under> it"
+    page = write_report(
+        tmp_path / "nb.html", bridge_id="B1", inspection_date="2024-05-01",
+        cubes=inspection.cubes.iloc[:0], conditions=inspection.conditions.iloc[:0],
+        no_bridge=why,
+    ).read_text()  # fmt: skip
+    head = page.split("</header>")[0]
+    assert 'id="no-bridge"' in head and "No bridge found in this flight." in head
+    assert "no deck soffit found &lt;under&gt; it" in head and "<under>" not in page
+    escaped = why.replace("<", "&lt;").replace(">", "&gt;")
+    assert ["Bridge elements", f"none: {escaped}"] in rows(head)
+    assert 'id="no-bridge"' not in report(tmp_path, inspection).read_text()

@@ -28,6 +28,7 @@ from bridge_pipeline.cubes import (
     write_cubes,
 )
 from bridge_pipeline.cubes.plausibility import check_record
+from bridge_pipeline.elements.io import no_bridge_reason
 from bridge_pipeline.mapping import read_defects3d
 from bridge_pipeline.orchestration.assets.defect_masks import output_names
 from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
@@ -61,7 +62,7 @@ def _image_files(images_dir) -> dict[str, str]:
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("damage_cubes"),
     deps=[mapped_defects],
-    code_version=f"1-{CUBES_PRESETS['default'].hash[:8]}",
+    code_version=f"2-{CUBES_PRESETS['default'].hash[:8]}",
     group_name="damage",
     kinds={"parquet", "csv"},
     check_specs=[
@@ -108,6 +109,7 @@ def damage_cubes(
             previous=read_damage_cubes(st.stage_dir(prev, STAGE)) if prev else None,
             config=cfg,
             image_suffix=_image_files(st.stage_dir(key, IMAGES_STAGE)),
+            no_bridge=no_bridge_reason(el_dir) if st.has_stage(key, ELEMENTS_STAGE) else None,
         )
     except ValueError as exc:
         raise Failure(f"damage cubes: {exc}", allow_retries=False) from exc
@@ -148,6 +150,7 @@ def damage_cubes(
             "damage_cubes": MetadataValue.path(str(folder / "damage_cubes.parquet")),
             "element_conditions": MetadataValue.path(str(folder / "element_conditions.parquet")),
             "unassigned": int(s.get("unassigned", 0)),
+            "bridge": s.get("no_bridge") or "found (element_labels)",
         },
     )
 

@@ -11,7 +11,17 @@ command (:func:`bridge_pipeline.elements.recipe_change`; the recipe's hash is in
 materialization's metadata). Dagster's own staleness view does not see the file.
 """
 
-from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
+from dagster import (
+    AssetCheckResult,
+    AssetCheckSeverity,
+    AssetCheckSpec,
+    AssetExecutionContext,
+    Config,
+    Failure,
+    MaterializeResult,
+    MetadataValue,
+    asset,
+)
 from pydantic import Field
 
 from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
@@ -43,9 +53,20 @@ class ElementLabelsConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("element_labels"),
     deps=[georeferenced_cloud],
-    code_version=f"2-{ElementsConfig().hash[:8]}",
+    code_version=f"3-{ElementsConfig().hash[:8]}",
     group_name="elements",
     kinds={"las", "parquet"},
+    check_specs=[
+        AssetCheckSpec(
+            "bridge_found",
+            asset="element_labels",
+            blocking=False,
+            description="The cloud shows a bridge: a deck top above the terrain with its "
+            "soffit under it, or a recipe (elements.yaml) names the elements. A failure means "
+            "no bridge was found (a flight over terrain, or one that never looked under the "
+            "deck): the inspection gets no damage cubes and no condition states.",
+        ),
+    ],
     description="Cloud labelled by element (LAS classification + element_id, PLY) and the "
     "element table with AASHTO numbers and quantities (m2 / sq ft, m / ft, each).",
 )
@@ -77,8 +98,17 @@ def element_labels(
         for name in ("preview_top", "preview_side")
         if name in s.get("files", {}) and (folder / s["files"][name]).is_file()
     }
+    reason = s.get("no_bridge_reason")
+    found = AssetCheckResult(
+        check_name="bridge_found",
+        passed=bool(s.get("bridge_found", True)),
+        severity=AssetCheckSeverity.ERROR,
+        description=reason or f"{int(s.get('element_count', 0))} elements named",
+    )
     return MaterializeResult(
+        check_results=[found],
         metadata={
+            "bridge_found": reason or "yes",
             "method": s.get("method", ""),
             "recipe_source": s.get("recipe_source") or "none (automatic)",
             "recipe_hash": s.get("recipe_hash") or "",
