@@ -152,7 +152,11 @@ class DenseConfig(HashedConfig):
     render_size_px : int
         Longer side of the rendered top and side views.
     num_threads : int
-        Threads for OpenCV and COLMAP (-1: all cores).
+        Threads for OpenCV and COLMAP's undistortion (-1: all cores).
+    fusion_num_threads : int
+        Threads for COLMAP's fusion. 1 (the default) makes the same depth maps give the
+        same cloud; with more, points are fused in another order on each run. Fusion on
+        the sample used one core's time anyway (52.7 CPU s in 54.7 s wall).
     seed : int
         Random seed (plane fit).
     """
@@ -208,6 +212,7 @@ class DenseConfig(HashedConfig):
     ground_min_clearance_m: float = 1.5
     render_size_px: int = 1200
     num_threads: int = -1
+    fusion_num_threads: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -590,7 +590,7 @@ def run_dense(
     _write_cfgs(out_dir, {n: neighbours[n] for n in reg_names}, fused_list)
     with clock("fusion"), colmap_log(log_path):
         fopts = pycolmap.StereoFusionOptions()
-        fopts.num_threads = config.num_threads
+        fopts.num_threads = config.fusion_num_threads
         fopts.min_num_pixels = min(config.fusion_min_num_pixels, len(fused_list))
         fopts.max_reproj_error = config.fusion_max_reproj_error_px
         fopts.max_depth_error = config.fusion_max_depth_error

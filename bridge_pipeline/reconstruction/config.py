@@ -254,10 +254,14 @@ class SparseConfig(HashedConfig):
     min_model_fraction : float
         See ``min_model_images``.
     seed : int
-        Random seed for COLMAP's RANSAC and mapper (results are still not bit-identical
-        across thread counts).
+        Random seed for COLMAP's RANSAC and mapper (with one thread, the same seed gives
+        the same model).
     num_threads : int
-        Threads for COLMAP (-1: all cores).
+        Threads for COLMAP's feature extraction, matching and mapping. 1 (the default)
+        makes the same upload give the same model, bit for bit: with more threads the
+        work is done in another order on each run, and two runs of one upload differed
+        by about 1 mm in camera centres (docs/reconstruction.md, "Same upload, same
+        model"). -1: all cores, faster and not repeatable.
     coregister : bool
         Anchor the model to the previous inspection of the same bridge (its georeference
         replaced by one co-registered to the previous model; see ``docs/reconstruction.md``,
@@ -301,7 +305,7 @@ class SparseConfig(HashedConfig):
     min_model_images: int = 3
     min_model_fraction: float = 0.25
     seed: int = 0
-    num_threads: int = -1
+    num_threads: int = 1
     coregister: bool = True
     coregistration: CoregisterConfig = CoregisterConfig()
     level_with_gimbal: bool = True

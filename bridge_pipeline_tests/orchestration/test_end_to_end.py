@@ -1,0 +1,93 @@
+"""The whole inspection graph on a small generated two-date flight, as ``process`` runs it,
+with the record read back and scored against the truth (slow: a few minutes).
+
+The figures of the record on this small flight are the bench's business
+(``bench/bench_e2e.py``); here: every stage runs, the same upload gives the same record
+bit for bit, the record is scored through a camera fit that holds, and a record either
+has its defects on elements or says why it has none.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import json
+
+import pytest
+
+from bridge_pipeline.orchestration.commands import process_upload
+from bridge_pipeline.synthetic import SynthConfig, generate
+from bridge_pipeline.synthetic.evaluate import (
+    load_truth,
+    read_record,
+    score_inspection,
+    score_tracking,
+)
+
+# every file the record and its inputs are read from, stage by stage
+SAME_FILES = (
+    "sparse_reconstruction/model/images.bin",
+    "sparse_reconstruction/model/points3D.bin",
+    "dense_reconstruction/fused.ply",
+    "georeferenced_cloud/cloud_local.ply",
+    "element_labels/labelled_local.ply",
+    "element_labels/elements.parquet",
+    "defect_masks/defects.parquet",
+    "mapped_defects/defects3d.parquet",
+    "mapped_defects/candidates.parquet",
+    "damage_cubes/damage_cubes.parquet",
+    "damage_cubes/element_conditions.parquet",
+)
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    config = SynthConfig(
+        bridge_id="T-E2E-1",
+        dates=("2024-05-02", "2025-05-06"),
+        seed=5,
+        n_images=16,
+        width_px=1024,
+        height_px=768,
+    )
+    return generate(config, tmp_path_factory.mktemp("landing"), workers=2)
+
+
+@pytest.mark.slow
+def test_the_record_end_to_end_same_upload_same_record(flight, instance, tmp_path):
+    first, second = flight
+    a, b = tmp_path / "a", tmp_path / "b"
+    for up, store in ((first, a), (first, b), (second, a)):
+        summary = process_upload(up, store_root=store, instance=instance)
+        assert summary["success"], summary
+    # the same upload, processed twice: the same files, bit for bit
+    one, two = a / "T-E2E-1" / "2024-05-02", b / "T-E2E-1" / "2024-05-02"
+    differ = [f for f in SAME_FILES if not filecmp.cmp(one / f, two / f, shallow=False)]
+    assert differ == []
+
+    scores, truths = [], []
+    for up in flight:
+        folder = a / up.parent.name / up.name
+        record, truth = read_record(folder), load_truth(up)
+        score = score_inspection(record, truth)
+        f = score.figures
+        # the model is the bridge's: the cameras fit the true ones
+        assert f["camera_fit_m"] < 0.5 and 0.9 < f["fit_scale"] < 1.1
+        assert f["cubes"] == len(record.cubes) and f["truth"] == len(truth.defects)
+        cubes_json = json.loads((folder / "damage_cubes" / "cubes.json").read_text())
+        if cubes_json["no_bridge"]:
+            assert f["cubes"] == 0 and record.conditions["aashto_defect"].notna().sum() == 0
+            assert cubes_json["no_bridge"].startswith("no bridge found in the point cloud")
+        else:
+            assert (record.cubes["element_id"].astype(str) != "").all()
+        mapping = json.loads((folder / "mapped_defects" / "mapping.json").read_text())
+        assert mapping["candidates"] == record.candidates
+        assert mapping["defects"] == f["cubes"]
+        scores.append(score)
+        truths.append(truth)
+    later = read_record(a / "T-E2E-1" / "2025-05-06")
+    t = score_tracking(scores[0], scores[1], later, *truths)
+    both = {d.defect_id for d in truths[0].defects} & {d.defect_id for d in truths[1].defects}
+    assert t["present_both"] == len(both)
+    pairs = int(later.cubes["previous_defect_key"].notna().sum())
+    right = round(t["tracked"] * t["found_both"]) if t["found_both"] else 0
+    assert right + t["mistracked"] + t["false_pairs"] <= pairs
