@@ -90,7 +90,8 @@ tr.defect td:first-child { padding-left: 22px; }
 .cards { display: grid; grid-template-columns: repeat(auto-fill, minmax(270px, 1fr));
   gap: 12px; }
 .card { border: 1px solid #d0d5dc; border-radius: 6px; padding: 8px; break-inside: avoid; }
-.card img { width: 100%; height: auto; display: block; margin-bottom: 6px; }
+.card img { width: 100%; height: auto; max-height: 360px; object-fit: contain; display: block;
+  margin-bottom: 6px; }
 .card h3 { font-size: 14px; margin: 0 0 4px; word-break: break-all; }
 .card p { margin: 3px 0; font-size: 13px; }
 .muted { color: #5a6270; }
@@ -170,6 +171,18 @@ def _thumb_uri(path: Path, max_px: int = THUMB_MAX_PX) -> str | None:
     return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
 
 
+def _with_context(x0, x1, y0, y1, w, h, min_px: int, max_aspect: float):
+    """Widen a crop to ``min_px`` a side and ``max_aspect`` at most, then move it inside
+    the ``w`` x ``h`` photo (clipped only where the photo is smaller)."""
+    cw, ch = max(x1 - x0, min_px), max(y1 - y0, min_px)
+    cw, ch = max(cw, ch / max_aspect), max(ch, cw / max_aspect)
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    cw, ch = min(cw, w), min(ch, h)
+    cx = min(max(cx, cw / 2), w - cw / 2)
+    cy = min(max(cy, ch / 2), h - ch / 2)
+    return cx - cw / 2, cx + cw / 2, cy - ch / 2, cy + ch / 2
+
+
 def make_thumbnail(
     photo_path: str | os.PathLike[str],
     out_path: str | os.PathLike[str],
@@ -179,6 +192,8 @@ def make_thumbnail(
     crop_px: int = 512,
     margin: float = 0.25,
     size_px: int = THUMB_MAX_PX,
+    min_crop_px: int = 256,
+    max_aspect: float = 2.0,
 ) -> Path:
     """Crop a photo around a defect, shrink it and write it as a JPEG (atomically).
 
@@ -189,7 +204,10 @@ def make_thumbnail(
     out_path : path-like
         The ``.jpg`` to write.
     bbox_px : (x0, y0, x1, y1), optional
-        The defect's box in pixels; the crop adds ``margin`` x the box size on each side.
+        The defect's box in pixels; the crop adds ``margin`` x the box size on each side,
+        and is widened to at least ``min_crop_px`` a side and at most ``max_aspect`` long
+        to short, around the box's centre and moved inside the photo, so that a small or
+        thin defect is shown with the surface around it, not blown up into a blob.
     centre_px : (x, y), optional
         Without a box: a ``crop_px`` square around this pixel. With neither, the whole
         image is kept.
@@ -214,6 +232,9 @@ def make_thumbnail(
         mx, my = margin * abs(x1 - x0), margin * abs(y1 - y0)
         x0, x1 = min(x0, x1) - mx, max(x0, x1) + mx
         y0, y1 = min(y0, y1) - my, max(y0, y1) + my
+        if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:
+            raise ValueError(f"crop {bbox_px} lies outside the {w}x{h} image")
+        x0, x1, y0, y1 = _with_context(x0, x1, y0, y1, w, h, min_crop_px, max_aspect)
     elif centre_px is not None:
         cx, cy = (float(v) for v in centre_px)
         x0, x1, y0, y1 = cx - crop_px / 2, cx + crop_px / 2, cy - crop_px / 2, cy + crop_px / 2

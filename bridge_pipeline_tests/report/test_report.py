@@ -176,6 +176,12 @@ def test_make_thumbnail(tmp_path, overlay):
     assert small.shape == (150, 200, 3)
     c = cv2.imread(str(make_thumbnail(overlay, tmp_path / "c.jpg", centre_px=(10, 10))))
     assert c.shape == (266, 266, 3)  # clipped at the corner
+    # a thin 15 x 77 px box: shown with the surface around it, at most 2:1, inside the photo
+    thin = cv2.imread(str(make_thumbnail(overlay, tmp_path / "s.jpg", bbox_px=(700, 10, 715, 87))))
+    assert thin.shape == (256, 256, 3)
+    long = make_thumbnail(overlay, tmp_path / "l.jpg", bbox_px=(10, 290, 790, 300), size_px=800)
+    h, w = cv2.imread(str(long)).shape[:2]
+    assert w == 800 and 400 <= h <= 600  # 1170 x 585 with the margins, clipped to the photo
     with pytest.raises(ValueError, match="cannot read"):
         make_thumbnail(tmp_path / "nope.jpg", tmp_path / "n.jpg")
     with pytest.raises(ValueError, match="outside"):
