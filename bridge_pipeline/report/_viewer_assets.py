@@ -332,8 +332,18 @@ VIEWER_JS = r"""
     return mul(perspective(FOV, w / h, near, far), lookAt(eye(), cam.target, UP));
   }
   function focusCube(c) {
+    // frame the defect itself (its true size), whatever the cubes' display scale
     cam.target = c.g.c.slice();
-    cam.dist = Math.max(Math.max(...c.g.d) * state.cubeScale * 6, 1.5);
+    cam.dist = Math.max(Math.max(...c.g.d) * 4, 1.5);
+  }
+  // A cube is drawn (and picked) at least MIN_CUBE_PX on screen: a 5 cm defect on a 30 m
+  // bridge is a fraction of a pixel at x1.
+  const MIN_CUBE_PX = 8;
+  function dims(c) {
+    const e = eye(), p = c.g.c, h = canvas.clientHeight || 1;
+    const dist = Math.hypot(p[0] - e[0], p[1] - e[1], p[2] - e[2]);
+    const least = MIN_CUBE_PX * 2 * dist * Math.tan(FOV / 2) / h;
+    return c.g.d.map((x) => Math.max(x * state.cubeScale, least));
   }
 
   // ---- WebGL -------------------------------------------------------------------------
@@ -453,8 +463,8 @@ VIEWER_JS = r"""
     gl.vertexAttribPointer(loc, size, type, normalized, 0, 0);
   }
   function model(c, grow) {
-    const g = c.g, s = state.cubeScale * grow;
-    const u = g.u, v = g.v, w = g.w, d = g.d;
+    const g = c.g, s = grow, d = dims(c);
+    const u = g.u, v = g.v, w = g.w;
     return new Float32Array([u[0] * d[0] * s, u[1] * d[0] * s, u[2] * d[0] * s, 0,
       v[0] * d[1] * s, v[1] * d[1] * s, v[2] * d[1] * s, 0,
       w[0] * d[2] * s, w[1] * d[2] * s, w[2] * d[2] * s, 0, g.c[0], g.c[1], g.c[2], 1]);
@@ -566,9 +576,9 @@ VIEWER_JS = r"""
   function hitBox(r, c) {
     const g = c.g, o = sub(r.o, g.c);
     let t0 = -Infinity, t1 = Infinity;
-    const ax = [g.u, g.v, g.w];
+    const ax = [g.u, g.v, g.w], d = dims(c);
     for (let i = 0; i < 3; i++) {
-      const h = g.d[i] * state.cubeScale / 2, e = dot(ax[i], o), f = dot(ax[i], r.d);
+      const h = d[i] / 2, e = dot(ax[i], o), f = dot(ax[i], r.d);
       if (Math.abs(f) < 1e-12) {
         if (Math.abs(e) > h) return null;
       } else {
@@ -664,6 +674,7 @@ VIEWER_JS = r"""
     { defect_uid: cubeSet(state.selected.set)[state.selected.index].props.defect_uid }) : null);
   hook.focus = (i, set) => { focusCube(cubeSet(set || "current")[i]); draw(); };
   hook.setCubeScale = (s) => { state.cubeScale = s; draw(); };
+  hook.cameraDistance = () => cam.dist;
   hook.draw = draw;
 
   fit();

@@ -116,6 +116,39 @@ def test_viewer_draws_the_cloud_and_the_cubes(open_page, viewer_file):
     assert problems == []
 
 
+def _orange(img) -> int:
+    b, g, r = np.moveaxis(img.astype(float), 2, 0)
+    return int(((r > 80) & (g > 0.35 * r) & (g < 0.7 * r) & (b < 0.3 * r)).sum())
+
+
+def test_small_cubes_stay_visible_at_true_size_and_focus_frames_the_defect(
+    open_page, tmp_path, inspection
+):
+    s = inspection
+    cubes = s.cubes.copy()
+    cubes[["dim_length_m", "dim_width_m", "dim_depth_m"]] = 0.02  # 2 cm defects
+    path = write_viewer(
+        tmp_path / "small.html",
+        points_xyz_local=s.xyz,
+        point_element_index=s.labels,
+        elements=s.elements,
+        cubes=cubes,
+        points_rgb=s.rgb,
+        title="B1",
+    )
+    page, problems = open_page(path)
+    _ready(page)
+    # the whole 20 m scene at x1: the CS3 cube (2 cm, under a pixel) still shows
+    page.evaluate("bpViewer.setCubeScale(1)")
+    assert _orange(_canvas_pixels(page)) >= 30
+    # focus frames the defect at its true size, whatever the display scale
+    page.evaluate("bpViewer.focus(1)")
+    at_1 = page.evaluate("bpViewer.cameraDistance()")
+    page.evaluate("bpViewer.setCubeScale(20); bpViewer.focus(1)")
+    assert page.evaluate("bpViewer.cameraDistance()") == at_1 == 1.5
+    assert problems == []
+
+
 def test_click_on_a_cube_shows_its_record(open_page, viewer_file, inspection):
     page, problems = open_page(viewer_file)
     _ready(page)
