@@ -171,7 +171,7 @@ def _local_centres(df: pd.DataFrame) -> np.ndarray:
 def _current_origin(cubes: pd.DataFrame) -> tuple[np.ndarray | None, int]:
     """The inspection's local origin in its CRS (from cube centres) and its EPSG code."""
     need = ("easting_m", "northing_m", "height_m", "epsg")
-    if not len(cubes) or any(c not in cubes.columns for c in need):
+    if cubes is None or not len(cubes) or any(c not in cubes.columns for c in need):
         return None, 0
     crs = cubes[list(need[:3])].to_numpy(float)
     loc = _local_centres(cubes)
@@ -189,7 +189,7 @@ def _previous_centres(
     """The previous cubes' centres in the current local frame, and a note for the page."""
     need = ("easting_m", "northing_m", "height_m", "epsg")
     has_crs = all(c in previous.columns for c in need)
-    if origin is None or not has_crs:
+    if origin is None or not has_crs or epsg <= 0:
         why = (
             "the current inspection has no CRS coordinates"
             if origin is None
@@ -295,7 +295,9 @@ def viewer_data(
     cur_centres = _local_centres(cubes)
     if origin_crs_m is not None:
         origin = np.asarray(origin_crs_m, float).reshape(3)
-        epsg = _current_origin(cubes)[1]
+        # an inspection with no cubes (nothing confirmed, or no bridge found) names no
+        # CRS of its own: the bridge's previous record is in the bridge's CRS
+        epsg = _current_origin(cubes)[1] or _current_origin(previous_cubes)[1]
     else:
         origin, epsg = _current_origin(cubes)
     cur = _cube_records(cubes, cur_centres, centre, "no local position (x/y/z_local_m)")

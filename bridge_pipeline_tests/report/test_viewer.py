@@ -11,6 +11,7 @@ import pytest
 
 from bridge_pipeline.report import viewer_data, write_viewer
 from bridge_pipeline.report._html import script_json
+from bridge_pipeline.report.viewer import _current_origin
 from bridge_pipeline_tests.report.conftest import embedded
 from bridge_pipeline_tests.report.make import GIRDER_NAME, HOSTILE, HOSTILE_COMMENT
 
@@ -193,3 +194,20 @@ def test_script_json_is_safe():
     s = script_json(obj)
     assert "<" not in s and ">" not in s and "://" not in s and "\u2028" not in s
     assert json.loads(s) == obj
+
+
+def test_an_inspection_with_no_cubes_still_shows_the_previous_ones(inspection):
+    """Nothing confirmed (or no bridge found) this time: the current cubes name no CRS,
+    the georeference's origin does, and the previous record is in the bridge's CRS."""
+    s = inspection
+    origin, _ = _current_origin(s.cubes)
+    data = viewer_data(
+        points_xyz_local=s.xyz,
+        point_element_index=s.labels,
+        elements=s.elements,
+        cubes=s.cubes.iloc[:0],
+        previous_cubes=s.previous.cubes,
+        origin_crs_m=tuple(origin),
+    )
+    assert data["cubes"] == [] and len(data["previous"]["cubes"]) == len(s.previous.cubes)
+    assert "placed by their CRS coordinates" in data["previous"]["note"]
