@@ -91,12 +91,6 @@ def load_cloud(cloud_dir: Path, elements_dir: Path | None) -> tuple[Cloud, str]:
     return Cloud(np.ascontiguousarray(c.xyz), c.element_index), c.source
 
 
-def _no_bridge(elements_dir: Path | None) -> str | None:
-    from bridge_pipeline.elements.io import no_bridge_reason
-
-    return no_bridge_reason(elements_dir)
-
-
 def _read_mask(path: Path) -> np.ndarray:
     m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if m is None:
@@ -528,19 +522,21 @@ def run_mapping(
     )
     t3 = time.perf_counter()
     support = confirm_defects(merged, views, cloud, cfg, mask_reader(Path(defects_dir)))
-    no_bridge = _no_bridge(elements_dir) if cloud_source == "element_labels" else None
+    from bridge_pipeline.elements.io import no_bridge_reason
+
+    no_bridge = no_bridge_reason(elements_dir) if cloud_source == "element_labels" else None
     if cloud_source == "element_labels" and cfg.confirm_on_element:
         support = require_element(merged, support, no_bridge)
     t_confirm = time.perf_counter() - t3
-    kept = [s.confirmed for s in support]
+    pairs = list(zip(merged, support, strict=True))
     candidates = candidates_table(
-        [d for d, k in zip(merged, kept, strict=True) if not k],
-        [s for s, k in zip(support, kept, strict=True) if not k],
+        [d for d, s in pairs if not s.confirmed],
+        [s for _, s in pairs if not s.confirmed],
         elements,
         model.georeference,
     )
-    merged = [d for d, k in zip(merged, kept, strict=True) if k]
-    df = defects3d_table(merged, elements, model.georeference, [s for s in support if s.confirmed])
+    merged = [d for d, s in pairs if s.confirmed]
+    df = defects3d_table(merged, elements, model.georeference, [s for _, s in pairs if s.confirmed])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_file(out_dir / DEFECTS3D_FILE) as tmp:
