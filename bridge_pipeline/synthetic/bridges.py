@@ -335,17 +335,74 @@ def build_scene(
         raise ValueError(f"spans must be 1-4, got {spans}")
     p = _draw_params(family, rng, spans)
     az = float(azimuth_deg) if azimuth_deg is not None else round(float(rng.uniform(0, 180)), 1)
-    # bridge x axis in the world: azimuth clockwise from +y (north)
+    world_from_bridge = _world_from_bridge(az)
+    b = _Builder(world_from_bridge)
+    d = _deck_dims(family, p)
+
+    # the order of the elements (and of the draws) fixes the surface ids and every later
+    # random stream: keep it
+    _add_deck_and_parapets(b, d)
+    girder_ys = [] if d.slab else _add_girders(b, d, p)
+    column_ys = _add_piers(b, d, p)
+    wl = p["wingwall_length_m"]
+    for ai, (xe, sgn) in enumerate(((d.x0, -1), (d.x1, 1))):
+        xbk = _add_abutment(b, d, ai, xe, sgn, wl)
+        _add_approach(b, d, ai, xbk, sgn, wl)
+    creek = _add_terrain(b, d, rng)
+    _add_trees(b, _place_trees(d, creek, rng), rng)
+    _add_bushes(b, d, creek, rng)
+
+    layout = _layout(d, p, creek, wl, girder_ys, column_ys)
+    names = {"girder": "multi-girder", "box_girder": "box-girder", "slab": "slab"}
+    return _assemble_scene(
+        b,
+        family=family,
+        bridge_name=bridge_name or f"Synthetic {names[family]} bridge, {d.n_sp} spans",
+        params=p,
+        azimuth_deg=az,
+        layout=layout,
+        world_from_bridge=world_from_bridge,
+        rng=rng,
+    )
+
+
+def _world_from_bridge(az: float) -> np.ndarray:
+    """Rotation ``(3, 3)`` whose columns are the bridge axes in the world frame, for a
+    bridge axis at azimuth ``az`` (degrees clockwise from grid north, +y)."""
     a = math.radians(az)
     bx = np.array([math.sin(a), math.cos(a), 0.0])
     by = np.array([-math.cos(a), math.sin(a), 0.0])
-    world_from_bridge = np.stack([bx, by, [0.0, 0.0, 1.0]], axis=1)
-    b = _Builder(world_from_bridge)
+    return np.stack([bx, by, [0.0, 0.0, 1.0]], axis=1)
 
+
+@dataclasses.dataclass(frozen=True)
+class _Deck:
+    """Key dimensions of the bridge in the bridge frame (metres), from its parameters."""
+
+    family: str
+    slab: bool  # slab family: no girders, pier walls
+    n_sp: int
+    span: float
+    W: float  # deck width
+    L: float  # deck length
+    x0: float  # deck ends along the axis
+    x1: float
+    hw: float  # half width
+    z_soffit: float  # girder bottoms; the slab's underside for the slab family
+    z_deck_bot: float
+    z_top: float
+    ab_t: float  # abutment stem thickness
+    seat_len: float  # bearing seat: girders/slab rest this far onto the abutment
+    ph: float  # parapet height
+    pt: float  # parapet thickness
+    pier_xs: list[float]
+
+
+def _deck_dims(family: str, p: dict[str, Any]) -> _Deck:
+    """Deck ends, heights and pier stations (bridge frame, metres) from the drawn ``p``."""
     n_sp, span, W = p["spans"], p["span_m"], p["width_m"]
     L = n_sp * span
     x0, x1 = -L / 2, L / 2
-    hw = W / 2
     slab = family == "slab"
     if slab:
         z_soffit = p["clearance_m"]
@@ -355,24 +412,44 @@ def build_scene(
         z_soffit = p["clearance_m"]  # girder bottoms
         z_deck_bot = z_soffit + p["girder_depth_m"]
         z_top = z_deck_bot + p["deck_thickness_m"]
-    ab_t = p["abutment_thickness_m"]
-    seat_len = 0.45  # bearing seat: girders/slab rest this far onto the abutment
+    return _Deck(
+        family=family,
+        slab=slab,
+        n_sp=n_sp,
+        span=span,
+        W=W,
+        L=L,
+        x0=x0,
+        x1=x1,
+        hw=W / 2,
+        z_soffit=z_soffit,
+        z_deck_bot=z_deck_bot,
+        z_top=z_top,
+        ab_t=p["abutment_thickness_m"],
+        seat_len=0.45,
+        ph=p["parapet_height_m"],
+        pt=p["parapet_thickness_m"],
+        pier_xs=[x0 + span * i for i in range(1, n_sp)],
+    )
 
-    # ---- superstructure
-    deck_type = "slab" if slab else "deck"
+
+def _add_deck_and_parapets(b: _Builder, d: _Deck) -> None:
+    """The deck (or slab) box and the two parapets on its edges."""
+    slab = d.slab
+    x0, x1, hw, z_top, L = d.x0, d.x1, d.hw, d.z_top, d.L
     deck = b.box(
-        [x0, -hw, z_deck_bot],
+        [x0, -hw, d.z_deck_bot],
         [x1, hw, z_top],
         {"side": "concrete", "base": "concrete", "cap": "concrete_deck"},
     )
     b.add(
         "deck" if not slab else "slab",
         "Deck slab" if slab else "Deck",
-        deck_type,
+        "slab" if slab else "deck",
         [deck],
         length_m=L,
     )
-    ph, pt = p["parapet_height_m"], p["parapet_thickness_m"]
+    ph, pt = d.ph, d.pt
     for side, sgn in (("L", 1), ("R", -1)):
         y_in, y_out = sgn * (hw - pt), sgn * hw
         par = b.box([x0, min(y_in, y_out), z_top], [x1, max(y_in, y_out), z_top + ph])
@@ -383,158 +460,190 @@ def build_scene(
             [par],
             length_m=L,
         )
-    pier_xs = [x0 + span * i for i in range(1, n_sp)]
-    girder_ys: list[float] = []
-    if not slab:
-        ng, gw, gd = p["girders"], p["girder_width_m"], p["girder_depth_m"]
-        overhang = 0.8 if family == "girder" else 0.9
-        gys = np.linspace(-hw + overhang, hw - overhang, ng)
-        girder_ys = [round(float(g), 4) for g in gys]
-        gtype = "girder" if family == "girder" else "box_girder"
-        supports = [x0, *pier_xs, x1]
-        for si in range(n_sp):
-            xa = supports[si] + (0.0 if si == 0 else 0.03)
-            xb = supports[si + 1] - (0.0 if si == n_sp - 1 else 0.03)
-            for gi, gy in enumerate(gys):
-                g = b.box([xa, gy - gw / 2, z_soffit], [xb, gy + gw / 2, z_deck_bot])
-                b.add(
-                    f"girder-s{si + 1}-g{gi + 1}",
-                    f"Girder G{gi + 1}, span {si + 1}",
-                    gtype,
-                    [g],
-                    length_m=xb - xa,
-                )
-        # end and pier diaphragms between girders
-        for di, xd in enumerate([x0 + 0.15, *pier_xs, x1 - 0.15]):
-            sols = []
-            for gi in range(ng - 1):
-                ya, yb = gys[gi] + gw / 2, gys[gi + 1] - gw / 2
-                if yb - ya < 0.2:
-                    continue
-                sols.append(
-                    b.box([xd - 0.13, ya, z_soffit + 0.2 * gd], [xd + 0.13, yb, z_deck_bot])
-                )
-            if sols:
-                b.add(f"diaphragm-{di + 1}", f"Diaphragm line {di + 1}", "diaphragm", sols)
-    # ---- piers
-    column_ys: list[float] = []
-    for pi, xp in enumerate(pier_xs):
-        if slab:
-            t = p["pier_wall_thickness_m"]
-            ly = hw - 0.35
-            c = t / 2 * 0.6
-            # chamfered wall: octagonal footprint
-            base = [
-                [xp - t / 2, -ly + c, 0],
-                [xp - t / 2 + c, -ly, 0],
-                [xp + t / 2 - c, -ly, 0],
-                [xp + t / 2, -ly + c, 0],
-                [xp + t / 2, ly - c, 0],
-                [xp + t / 2 - c, ly, 0],
-                [xp - t / 2 + c, ly, 0],
-                [xp - t / 2, ly - c, 0],
-            ]
-            wall = b.prism(base, [0, 0, z_soffit])
+
+
+def _add_girders(b: _Builder, d: _Deck, p: dict[str, Any]) -> list[float]:
+    """Girders of every span and the diaphragm lines between them; returns the girder
+    centre lines ``y`` (bridge frame, metres)."""
+    n_sp, hw, z_soffit, z_deck_bot = d.n_sp, d.hw, d.z_soffit, d.z_deck_bot
+    x0, x1, pier_xs = d.x0, d.x1, d.pier_xs
+    ng, gw, gd = p["girders"], p["girder_width_m"], p["girder_depth_m"]
+    overhang = 0.8 if d.family == "girder" else 0.9
+    gys = np.linspace(-hw + overhang, hw - overhang, ng)
+    girder_ys = [round(float(g), 4) for g in gys]
+    gtype = "girder" if d.family == "girder" else "box_girder"
+    supports = [x0, *pier_xs, x1]
+    for si in range(n_sp):
+        xa = supports[si] + (0.0 if si == 0 else 0.03)
+        xb = supports[si + 1] - (0.0 if si == n_sp - 1 else 0.03)
+        for gi, gy in enumerate(gys):
+            g = b.box([xa, gy - gw / 2, z_soffit], [xb, gy + gw / 2, z_deck_bot])
             b.add(
-                f"pier-{pi + 1}-wall", f"Pier {pi + 1} wall", "pier_wall", [wall], length_m=2 * ly
+                f"girder-s{si + 1}-g{gi + 1}",
+                f"Girder G{gi + 1}, span {si + 1}",
+                gtype,
+                [g],
+                length_m=xb - xa,
             )
+    # end and pier diaphragms between girders
+    for di, xd in enumerate([x0 + 0.15, *pier_xs, x1 - 0.15]):
+        sols = []
+        for gi in range(ng - 1):
+            ya, yb = gys[gi] + gw / 2, gys[gi + 1] - gw / 2
+            if yb - ya < 0.2:
+                continue
+            sols.append(b.box([xd - 0.13, ya, z_soffit + 0.2 * gd], [xd + 0.13, yb, z_deck_bot]))
+        if sols:
+            b.add(f"diaphragm-{di + 1}", f"Diaphragm line {di + 1}", "diaphragm", sols)
+    return girder_ys
+
+
+def _add_piers(b: _Builder, d: _Deck, p: dict[str, Any]) -> list[float]:
+    """Pier walls (slab family) or pier caps on columns; returns the column centre lines
+    ``y`` (bridge frame, metres; empty for walls)."""
+    column_ys: list[float] = []
+    for pi, xp in enumerate(d.pier_xs):
+        if d.slab:
+            _add_pier_wall(b, d, p, pi, xp)
         else:
-            cd, cw = p["pier_cap_depth_m"], p["pier_cap_width_m"]
-            ly = hw - 0.25
-            cap = b.box([xp - cw / 2, -ly, z_soffit - cd], [xp + cw / 2, ly, z_soffit])
-            b.add(f"pier-{pi + 1}-cap", f"Pier {pi + 1} cap", "pier_cap", [cap], length_m=2 * ly)
-            nc, dia = p["columns"], p["column_diameter_m"]
-            cys = np.linspace(-ly + 1.0, ly - 1.0, nc)
-            column_ys = [round(float(c), 4) for c in cys]
-            for ci, cy in enumerate(cys):
-                ang = np.linspace(0, 2 * np.pi, 13)[:-1] + np.pi / 12
-                base = np.stack(
-                    [xp + dia / 2 * np.cos(ang), cy + dia / 2 * np.sin(ang), np.zeros_like(ang)],
-                    axis=1,
-                )
-                col = b.prism(base, [0, 0, z_soffit - cd])
-                b.add(
-                    f"pier-{pi + 1}-column-{ci + 1}",
-                    f"Pier {pi + 1} column {ci + 1}",
-                    "column",
-                    [col],
-                    length_m=z_soffit - cd,
-                )
+            column_ys = _add_pier_columns(b, d, p, pi, xp)
+    return column_ys
 
-    # ---- abutments, wing walls
-    wl = p["wingwall_length_m"]
-    for ai, (xe, sgn) in enumerate(((x0, -1), (x1, 1))):
-        # stem: front face at the deck end minus the seat, back face ab_t behind it
-        xf = xe - sgn * seat_len
-        xbk = xf + sgn * ab_t
-        lo_x, hi_x = min(xf, xbk), max(xf, xbk)
-        stem = b.box([lo_x, -hw - 0.1, 0.0], [hi_x, hw + 0.1, z_soffit])
-        # backwall from the seat to the deck top, behind the deck end
-        xw0 = xe
-        xw1 = xbk
-        backwall = b.box([min(xw0, xw1), -hw - 0.1, z_soffit], [max(xw0, xw1), hw + 0.1, z_top])
-        b.add(
-            f"abutment-{ai + 1}",
-            f"Abutment {ai + 1}",
-            "abutment",
-            [stem, backwall],
-            length_m=W + 0.2,
-        )
-        wsols = []
-        for side in (1, -1):
-            y_o = side * (hw + 0.1)
-            y_i = side * (hw - 0.3)
-            xa, xb_ = xbk, xbk + sgn * wl
-            z_end = 1.2
-            # wing wall: trapezoid in x-z (tall at the abutment, low at its tail), extruded in y
-            base = [[xa, y_i, 0], [xb_, y_i, 0], [xb_, y_i, z_end], [xa, y_i, z_top + ph]]
-            wsols.append(b.prism(base, [0, y_o - y_i, 0]))
-        b.add(
-            f"wingwall-{ai + 1}", f"Wing walls, abutment {ai + 1}", "wingwall", wsols, length_m=wl
-        )
 
-        # approach embankment and road behind the abutment, between the wing walls, then
-        # widening with grass side slopes
-        xa = xbk
-        xfar = xbk + sgn * 40.0
-        fill_top = z_top
-        emb_base = [
-            [xa, -hw + 0.3, 0],
-            [xfar, -hw + 0.3, 0],
-            [xfar, -hw + 0.3, fill_top],
-            [xa + sgn * 0.0, -hw + 0.3, fill_top],
+def _add_pier_wall(b: _Builder, d: _Deck, p: dict[str, Any], pi: int, xp: float) -> None:
+    """Pier ``pi`` of a slab bridge at ``x = xp``: a wall with chamfered ends."""
+    t = p["pier_wall_thickness_m"]
+    ly = d.hw - 0.35
+    c = t / 2 * 0.6
+    # chamfered wall: octagonal footprint
+    base = [
+        [xp - t / 2, -ly + c, 0],
+        [xp - t / 2 + c, -ly, 0],
+        [xp + t / 2 - c, -ly, 0],
+        [xp + t / 2, -ly + c, 0],
+        [xp + t / 2, ly - c, 0],
+        [xp + t / 2 - c, ly, 0],
+        [xp - t / 2 + c, ly, 0],
+        [xp - t / 2, ly - c, 0],
+    ]
+    wall = b.prism(base, [0, 0, d.z_soffit])
+    b.add(f"pier-{pi + 1}-wall", f"Pier {pi + 1} wall", "pier_wall", [wall], length_m=2 * ly)
+
+
+def _add_pier_columns(b: _Builder, d: _Deck, p: dict[str, Any], pi: int, xp: float) -> list[float]:
+    """Pier ``pi`` of a girder bridge at ``x = xp``: a cap on 12-sided columns; returns
+    the column centre lines ``y`` (metres)."""
+    z_soffit = d.z_soffit
+    cd, cw = p["pier_cap_depth_m"], p["pier_cap_width_m"]
+    ly = d.hw - 0.25
+    cap = b.box([xp - cw / 2, -ly, z_soffit - cd], [xp + cw / 2, ly, z_soffit])
+    b.add(f"pier-{pi + 1}-cap", f"Pier {pi + 1} cap", "pier_cap", [cap], length_m=2 * ly)
+    nc, dia = p["columns"], p["column_diameter_m"]
+    cys = np.linspace(-ly + 1.0, ly - 1.0, nc)
+    for ci, cy in enumerate(cys):
+        ang = np.linspace(0, 2 * np.pi, 13)[:-1] + np.pi / 12
+        base = np.stack(
+            [xp + dia / 2 * np.cos(ang), cy + dia / 2 * np.sin(ang), np.zeros_like(ang)],
+            axis=1,
+        )
+        col = b.prism(base, [0, 0, z_soffit - cd])
+        b.add(
+            f"pier-{pi + 1}-column-{ci + 1}",
+            f"Pier {pi + 1} column {ci + 1}",
+            "column",
+            [col],
+            length_m=z_soffit - cd,
+        )
+    return [round(float(c), 4) for c in cys]
+
+
+def _add_abutment(b: _Builder, d: _Deck, ai: int, xe: float, sgn: int, wl: float) -> float:
+    """Abutment ``ai`` at deck end ``xe`` (``sgn`` points away from the bridge): stem,
+    backwall and wing walls; returns the ``x`` of the stem's back face (metres)."""
+    hw, z_soffit, z_top = d.hw, d.z_soffit, d.z_top
+    # stem: front face at the deck end minus the seat, back face ab_t behind it
+    xf = xe - sgn * d.seat_len
+    xbk = xf + sgn * d.ab_t
+    lo_x, hi_x = min(xf, xbk), max(xf, xbk)
+    stem = b.box([lo_x, -hw - 0.1, 0.0], [hi_x, hw + 0.1, z_soffit])
+    # backwall from the seat to the deck top, behind the deck end
+    xw0 = xe
+    xw1 = xbk
+    backwall = b.box([min(xw0, xw1), -hw - 0.1, z_soffit], [max(xw0, xw1), hw + 0.1, z_top])
+    b.add(
+        f"abutment-{ai + 1}",
+        f"Abutment {ai + 1}",
+        "abutment",
+        [stem, backwall],
+        length_m=d.W + 0.2,
+    )
+    wsols = []
+    for side in (1, -1):
+        y_o = side * (hw + 0.1)
+        y_i = side * (hw - 0.3)
+        xa, xb_ = xbk, xbk + sgn * wl
+        z_end = 1.2
+        # wing wall: trapezoid in x-z (tall at the abutment, low at its tail), extruded in y
+        base = [[xa, y_i, 0], [xb_, y_i, 0], [xb_, y_i, z_end], [xa, y_i, z_top + d.ph]]
+        wsols.append(b.prism(base, [0, y_o - y_i, 0]))
+    b.add(f"wingwall-{ai + 1}", f"Wing walls, abutment {ai + 1}", "wingwall", wsols, length_m=wl)
+    return xbk
+
+
+def _add_approach(b: _Builder, d: _Deck, ai: int, xbk: float, sgn: int, wl: float) -> None:
+    """Approach embankment and road behind abutment ``ai`` (from its back face ``xbk``,
+    40 m outward along ``sgn``), between the wing walls, then widening with grass side
+    slopes."""
+    hw = d.hw
+    xa = xbk
+    xfar = xbk + sgn * 40.0
+    fill_top = d.z_top
+    emb_base = [
+        [xa, -hw + 0.3, 0],
+        [xfar, -hw + 0.3, 0],
+        [xfar, -hw + 0.3, fill_top],
+        [xa + sgn * 0.0, -hw + 0.3, fill_top],
+    ]
+    emb = b.prism(emb_base, [0, 2 * (hw - 0.3), 0], {"side": "soil", "base": "soil", "cap": "soil"})
+    b.add(f"approach-{ai + 1}", f"Approach fill {ai + 1}", "embankment", [emb])
+    # side slopes outside the wing walls: 1:2 from the top edge down to the ground
+    slopes = []
+    for side in (1, -1):
+        y_top = side * (hw - 0.3)
+        y_toe = side * (hw - 0.3 + 2.0 * fill_top)
+        xs0 = xbk + sgn * wl
+        corners = [
+            [xs0, y_top, fill_top],
+            [xfar, y_top, fill_top],
+            [xfar, y_toe, 0.0],
+            [xs0, y_toe, 0.0],
         ]
-        emb = b.prism(
-            emb_base, [0, 2 * (hw - 0.3), 0], {"side": "soil", "base": "soil", "cap": "soil"}
-        )
-        b.add(f"approach-{ai + 1}", f"Approach fill {ai + 1}", "embankment", [emb])
-        # side slopes outside the wing walls: 1:2 from the top edge down to the ground
-        slopes = []
-        for side in (1, -1):
-            y_top = side * (hw - 0.3)
-            y_toe = side * (hw - 0.3 + 2.0 * fill_top)
-            xs0 = xbk + sgn * wl
-            corners = [
-                [xs0, y_top, fill_top],
-                [xfar, y_top, fill_top],
-                [xfar, y_toe, 0.0],
-                [xs0, y_toe, 0.0],
-            ]
-            slopes.append(b.quad(corners, "grass", "slope"))
-        b.add(
-            f"approach-slope-{ai + 1}", f"Approach slopes {ai + 1}", "ground", open_surfaces=slopes
-        )
-        # road surface on the fill (a thin box so it has an edge)
-        road = b.box(
-            [min(xa, xfar), -hw + 0.3, fill_top],
-            [max(xa, xfar), hw - 0.3, fill_top + 0.03],
-            {"side": "asphalt", "base": "asphalt", "cap": "asphalt"},
-        )
-        b.add(f"road-{ai + 1}", f"Approach road {ai + 1}", "road", [road])
+        slopes.append(b.quad(corners, "grass", "slope"))
+    b.add(f"approach-slope-{ai + 1}", f"Approach slopes {ai + 1}", "ground", open_surfaces=slopes)
+    # road surface on the fill (a thin box so it has an edge)
+    road = b.box(
+        [min(xa, xfar), -hw + 0.3, fill_top],
+        [max(xa, xfar), hw - 0.3, fill_top + 0.03],
+        {"side": "asphalt", "base": "asphalt", "cap": "asphalt"},
+    )
+    b.add(f"road-{ai + 1}", f"Approach road {ai + 1}", "road", [road])
 
-    # ---- terrain: ground with a creek under one span
-    creek_span = n_sp // 2 if n_sp > 1 else 0
-    creek_x = x0 + span * (creek_span + 0.5)
+
+@dataclasses.dataclass(frozen=True)
+class _Creek:
+    """The creek under one span (bridge frame, metres): centre ``x``, half width of the
+    water, horizontal run of each bank and depth below the flat ground (``z = 0``)."""
+
+    x: float
+    half: float
+    run: float
+    depth: float
+
+
+def _add_terrain(b: _Builder, d: _Deck, rng: np.random.Generator) -> _Creek:
+    """Ground (grass, 300 m square) with a creek across the axis under the middle span."""
+    creek_span = d.n_sp // 2 if d.n_sp > 1 else 0
+    creek_x = d.x0 + d.span * (creek_span + 0.5)
     half = _u(rng, 1.4, 2.2)
     run = _u(rng, 1.5, 2.2)
     depth = _u(rng, 0.7, 1.0)
@@ -554,20 +663,29 @@ def build_scene(
         (water_surfs if mats[i] == "water" else ground_surfs).append(s)
     b.add("ground", "Ground", "ground", open_surfaces=ground_surfs)
     b.add("water", "Creek", "water", open_surfaces=water_surfs)
+    return _Creek(creek_x, half, run, depth)
 
-    # ---- vegetation: trees and bushes away from the flight corridor
-    trees = []
+
+def _place_trees(d: _Deck, creek: _Creek, rng: np.random.Generator) -> list[tuple[float, float]]:
+    """Tree positions ``(x, y)`` (bridge frame, metres) away from the flight corridor and
+    the creek, at least 6 m apart."""
+    trees: list[tuple[float, float]] = []
     n_trees = int(rng.integers(5, 9))
     tries = 0
     while len(trees) < n_trees and tries < 200:
         tries += 1
-        tx = float(rng.uniform(x0 - 25, x1 + 25))
-        ty = float(rng.choice([-1, 1]) * rng.uniform(hw + 15, hw + 32))
-        if abs(tx - creek_x) < half + run + 1.0:
+        tx = float(rng.uniform(d.x0 - 25, d.x1 + 25))
+        ty = float(rng.choice([-1, 1]) * rng.uniform(d.hw + 15, d.hw + 32))
+        if abs(tx - creek.x) < creek.half + creek.run + 1.0:
             continue
         if any(math.hypot(tx - ox, ty - oy) < 6 for ox, oy in trees):
             continue
         trees.append((tx, ty))
+    return trees
+
+
+def _add_trees(b: _Builder, trees: list[tuple[float, float]], rng: np.random.Generator) -> None:
+    """A trunk and a convex crown at each of ``trees`` (bridge frame, metres)."""
     for ti, (tx, ty) in enumerate(trees):
         trunk_h = _u(rng, 1.8, 3.0)
         crown_r = _u(rng, 1.6, 2.8)
@@ -583,17 +701,70 @@ def build_scene(
         base = _convexify(base)
         crown = b.prism(base, [0, 0, crown_h], "foliage")
         b.add(f"tree-{ti + 1}", f"Tree {ti + 1}", "vegetation", [trunk, crown])
+
+
+def _add_bushes(b: _Builder, d: _Deck, creek: _Creek, rng: np.random.Generator) -> None:
+    """Bushes along the creek banks on both sides of the bridge, their bases sunk 0.3 m
+    into the flat ground (``z = 0``)."""
     n_bush = int(rng.integers(4, 8))
+    hw, half, run = d.hw, creek.half, creek.run
     for bi in range(n_bush):
         side = 1 if bi % 2 else -1
-        bx_ = float(rng.uniform(creek_x - half - run - 1.5, creek_x + half + run + 1.5))
+        bx_ = float(rng.uniform(creek.x - half - run - 1.5, creek.x + half + run + 1.5))
         by_ = float(side * rng.uniform(hw + 3.5, hw + 12))
         s = _u(rng, 0.6, 1.3)
-        bush = b.box(
-            [bx_ - s, by_ - s * 0.8, prof_z[1] - 0.3], [bx_ + s, by_ + s * 0.8, s * 0.9], "foliage"
-        )
+        bush = b.box([bx_ - s, by_ - s * 0.8, -0.3], [bx_ + s, by_ + s * 0.8, s * 0.9], "foliage")
         b.add(f"bush-{bi + 1}", f"Bush {bi + 1}", "bush", [bush])
 
+
+def _layout(
+    d: _Deck,
+    p: dict[str, Any],
+    creek: _Creek,
+    wl: float,
+    girder_ys: list[float],
+    column_ys: list[float],
+) -> dict[str, Any]:
+    """The bridge-frame key dimensions kept in :attr:`Scene.layout` (metres)."""
+    x0, x1, seat_len, ab_t = d.x0, d.x1, d.seat_len, d.ab_t
+    return {
+        "x0_m": x0,
+        "x1_m": x1,
+        "half_width_m": d.hw,
+        "z_top_m": d.z_top,
+        "z_soffit_m": d.z_soffit,
+        "z_deck_bottom_m": d.z_deck_bot,
+        "parapet_height_m": d.ph,
+        "abutment_front_x_m": [x0 + seat_len, x1 - seat_len],
+        "abutment_back_x_m": [x0 + seat_len - ab_t, x1 - seat_len + ab_t],
+        "wingwall_length_m": wl,
+        "creek_x_m": creek.x,
+        "creek_half_width_m": creek.half,
+        "bank_run_m": creek.run,
+        "creek_depth_m": creek.depth,
+        "span_m": d.span,
+        "pier_x_m": d.pier_xs,
+        "pier_type": "wall" if d.slab else "columns",
+        "pier_wall_thickness_m": p.get("pier_wall_thickness_m", 0.0),
+        "column_y_m": column_ys,
+        "girder_y_m": girder_ys,
+        "girder_width_m": p.get("girder_width_m", 0.0),
+    }
+
+
+def _assemble_scene(
+    b: _Builder,
+    *,
+    family: str,
+    bridge_name: str,
+    params: dict[str, Any],
+    azimuth_deg: float,
+    layout: dict[str, Any],
+    world_from_bridge: np.ndarray,
+    rng: np.random.Generator,
+) -> Scene:
+    """The :class:`Scene` of the built elements, with the hidden fraction of each surface
+    and render primitives for the surfaces that can be seen."""
     elements = tuple(b.elements)
     surfaces: list[Surface] = []
     surface_element: list[int] = []
@@ -601,35 +772,11 @@ def build_scene(
         for s in e.surfaces:
             surfaces.append(s)
             surface_element.append(ei)
-    layout = {
-        "x0_m": x0,
-        "x1_m": x1,
-        "half_width_m": hw,
-        "z_top_m": z_top,
-        "z_soffit_m": z_soffit,
-        "z_deck_bottom_m": z_deck_bot,
-        "parapet_height_m": ph,
-        "abutment_front_x_m": [x0 + seat_len, x1 - seat_len],
-        "abutment_back_x_m": [x0 + seat_len - ab_t, x1 - seat_len + ab_t],
-        "wingwall_length_m": wl,
-        "creek_x_m": creek_x,
-        "creek_half_width_m": half,
-        "bank_run_m": run,
-        "creek_depth_m": depth,
-        "span_m": span,
-        "pier_x_m": pier_xs,
-        "pier_type": "wall" if slab else "columns",
-        "pier_wall_thickness_m": p.get("pier_wall_thickness_m", 0.0),
-        "column_y_m": column_ys,
-        "girder_y_m": girder_ys,
-        "girder_width_m": p.get("girder_width_m", 0.0),
-    }
-    names = {"girder": "multi-girder", "box_girder": "box-girder", "slab": "slab"}
     scene = Scene(
         family=family,
-        bridge_name=bridge_name or f"Synthetic {names[family]} bridge, {n_sp} spans",
-        params=p,
-        azimuth_deg=az,
+        bridge_name=bridge_name,
+        params=params,
+        azimuth_deg=azimuth_deg,
         elements=elements,
         surfaces=tuple(surfaces),
         surface_element=np.array(surface_element, dtype=np.int32),

@@ -556,124 +556,159 @@ class Distractors:
 
 
 def make_distractors(scene: Scene, rng: np.random.Generator) -> Distractors:
+    """Draw the defect look-alikes of every visible surface (texture coordinates, metres).
+
+    Per surface, in surface order: formwork or contraction joints (and tie holes), lane
+    markings on the deck top, then stains on bridge elements.
+    """
     joints: dict[int, tuple[float, float, float, float, float, float]] = {}
     ties: dict[int, tuple[float, float, float, float, float]] = {}
     markings: dict[int, list] = {}
     stains: dict[int, list[dict[str, Any]]] = {}
-    hw = scene.layout["half_width_m"]
     for sid, s in enumerate(scene.surfaces):
         if scene.surface_hidden[sid] > 0.999:
             continue
         e = scene.element_of_surface(sid)
-        eu, ev = s.extent_m
-        if (
-            e.type in ("pier_wall", "abutment", "wingwall", "pier_cap", "column")
-            and s.role == "side"
-        ):
-            # plywood form panels 1.22 x 2.44 m; joints 3-5 mm, lighter or darker than the face
-            pu, pv = (2.44, 1.22) if rng.random() < 0.5 else (1.22, 2.44)
-            if e.type == "column":
-                pu = 0.0
-            joints[sid] = (
-                pu,
-                pv,
-                float(rng.uniform(0, pu or 1)),
-                float(rng.uniform(0, pv)),
-                float(rng.uniform(0.003, 0.005)),
-                float(rng.choice([-1, 1]) * rng.uniform(0.08, 0.16)),
-            )
-            if e.type != "column":
-                ties[sid] = (
-                    0.61,
-                    0.61,
-                    float(rng.uniform(0, 0.61)),
-                    float(rng.uniform(0, 0.61)),
-                    float(rng.uniform(0.011, 0.016)),
-                )
-        elif e.type == "railing" and s.role == "side":
-            # contraction (V-groove) joints every 3-4.5 m: crack-like vertical lines
-            joints[sid] = (
-                float(rng.uniform(3.0, 4.5)),
-                0.0,
-                float(rng.uniform(0, 3)),
-                0.0,
-                0.012,
-                -0.35,
-            )
-        elif e.type in ("deck", "slab") and s.role == "bottom":
-            joints[sid] = (
-                2.44,
-                1.22,
-                float(rng.uniform(0, 2.44)),
-                float(rng.uniform(0, 1.22)),
-                0.004,
-                float(rng.choice([-1, 1]) * rng.uniform(0.06, 0.12)),
-            )
+        joint, tie = _joints(e.type, s.role, rng)
+        if joint is not None:
+            joints[sid] = joint
+        if tie is not None:
+            ties[sid] = tie
         if e.type in ("deck", "slab") and s.role == "top":
-            # lane lines along the axis: edge lines 0.6 m in from the parapets, dashed centre
-            w_in = 2 * (hw - scene.params["parapet_thickness_m"])
-            v0 = (ev - w_in) / 2
-            white, yellow = (0.75, 0.75, 0.72), (0.75, 0.55, 0.08)
-            markings[sid] = [
-                (v0 + 0.6, 0.12, white, 0.0, 0.0),
-                (ev - v0 - 0.6, 0.12, white, 0.0, 0.0),
-                (ev / 2, 0.12, yellow, 12.0, 3.0),
-            ]
+            markings[sid] = _lane_markings(scene, s.extent_m[1])
         if not e.is_bridge:
             continue
-        lst = []
-        if s.role == "side" and e.type in (
-            "girder",
-            "box_girder",
-            "pier_cap",
-            "abutment",
-            "pier_wall",
-            "wingwall",
-            "railing",
-            "slab",
-            "deck",
-        ):
-            for _ in range(int(rng.integers(0, 4))):
-                # water streaks run down from the top edge
-                lst.append(
-                    {
-                        "kind": "water_streak",
-                        "centre_uv_m": [float(rng.uniform(0, eu)), ev],
-                        "size_uv_m": [
-                            float(rng.uniform(0.1, 0.5)),
-                            float(rng.uniform(0.3, 0.9) * ev),
-                        ],
-                        "factor": 0.72,
-                    }
-                )
-            if rng.random() < 0.5:
-                lst.append(
-                    {
-                        "kind": "dirt",
-                        "centre_uv_m": [float(rng.uniform(0, eu)), 0.0],
-                        "size_uv_m": [float(rng.uniform(0.5, 3.0)), float(rng.uniform(0.2, 0.8))],
-                        "factor": 0.75,
-                    }
-                )
-        if s.role == "bottom" and e.type in ("deck", "slab", "pier_cap"):
-            for _ in range(int(rng.integers(1, 4))):
-                lst.append(
-                    {
-                        "kind": "efflorescence",
-                        "centre_uv_m": [float(rng.uniform(0, eu)), float(rng.uniform(0, ev))],
-                        "size_uv_m": [float(rng.uniform(0.15, 0.6))] * 2,
-                        "factor": 1.45,
-                    }
-                )
-        if rng.random() < 0.25:
-            lst.append(
-                {
-                    "kind": "rust_stain",
-                    "centre_uv_m": [float(rng.uniform(0, eu)), float(rng.uniform(0, ev))],
-                    "size_uv_m": [float(rng.uniform(0.05, 0.2)), float(rng.uniform(0.2, 0.6))],
-                    "factor": 0.8,
-                }
-            )
+        lst = _stains(e.type, s, rng)
         if lst:
             stains[sid] = lst
     return Distractors(joints, ties, markings, stains)
+
+
+def _joints(
+    etype: str, role: str, rng: np.random.Generator
+) -> tuple[
+    tuple[float, float, float, float, float, float] | None,
+    tuple[float, float, float, float, float] | None,
+]:
+    """Joints (and tie holes) of a surface of an ``etype`` element with ``role``, or None:
+    formwork panels on cast-in-place substructure faces and deck soffits, contraction
+    joints in parapets (periods, offsets, widths in metres; see :class:`Distractors`)."""
+    if etype in ("pier_wall", "abutment", "wingwall", "pier_cap", "column") and role == "side":
+        # plywood form panels 1.22 x 2.44 m; joints 3-5 mm, lighter or darker than the face
+        pu, pv = (2.44, 1.22) if rng.random() < 0.5 else (1.22, 2.44)
+        if etype == "column":
+            pu = 0.0
+        joint = (
+            pu,
+            pv,
+            float(rng.uniform(0, pu or 1)),
+            float(rng.uniform(0, pv)),
+            float(rng.uniform(0.003, 0.005)),
+            float(rng.choice([-1, 1]) * rng.uniform(0.08, 0.16)),
+        )
+        if etype == "column":
+            return joint, None
+        tie = (
+            0.61,
+            0.61,
+            float(rng.uniform(0, 0.61)),
+            float(rng.uniform(0, 0.61)),
+            float(rng.uniform(0.011, 0.016)),
+        )
+        return joint, tie
+    if etype == "railing" and role == "side":
+        # contraction (V-groove) joints every 3-4.5 m: crack-like vertical lines
+        return (
+            float(rng.uniform(3.0, 4.5)),
+            0.0,
+            float(rng.uniform(0, 3)),
+            0.0,
+            0.012,
+            -0.35,
+        ), None
+    if etype in ("deck", "slab") and role == "bottom":
+        return (
+            2.44,
+            1.22,
+            float(rng.uniform(0, 2.44)),
+            float(rng.uniform(0, 1.22)),
+            0.004,
+            float(rng.choice([-1, 1]) * rng.uniform(0.06, 0.12)),
+        ), None
+    return None, None
+
+
+def _lane_markings(
+    scene: Scene, ev: float
+) -> list[tuple[float, float, tuple[float, float, float], float, float]]:
+    """Lane lines along the axis of a deck top ``ev`` metres wide (in v): edge lines 0.6 m
+    in from the parapets and a dashed centre line."""
+    hw = scene.layout["half_width_m"]
+    w_in = 2 * (hw - scene.params["parapet_thickness_m"])
+    v0 = (ev - w_in) / 2
+    white, yellow = (0.75, 0.75, 0.72), (0.75, 0.55, 0.08)
+    return [
+        (v0 + 0.6, 0.12, white, 0.0, 0.0),
+        (ev - v0 - 0.6, 0.12, white, 0.0, 0.0),
+        (ev / 2, 0.12, yellow, 12.0, 3.0),
+    ]
+
+
+def _stains(etype: str, s: Surface, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Stains of a bridge element's surface (texture coordinates, metres): water streaks
+    and dirt on sides, efflorescence on soffits, and sometimes a rust stain."""
+    eu, ev = s.extent_m
+    lst = []
+    if s.role == "side" and etype in (
+        "girder",
+        "box_girder",
+        "pier_cap",
+        "abutment",
+        "pier_wall",
+        "wingwall",
+        "railing",
+        "slab",
+        "deck",
+    ):
+        for _ in range(int(rng.integers(0, 4))):
+            # water streaks run down from the top edge
+            lst.append(
+                {
+                    "kind": "water_streak",
+                    "centre_uv_m": [float(rng.uniform(0, eu)), ev],
+                    "size_uv_m": [
+                        float(rng.uniform(0.1, 0.5)),
+                        float(rng.uniform(0.3, 0.9) * ev),
+                    ],
+                    "factor": 0.72,
+                }
+            )
+        if rng.random() < 0.5:
+            lst.append(
+                {
+                    "kind": "dirt",
+                    "centre_uv_m": [float(rng.uniform(0, eu)), 0.0],
+                    "size_uv_m": [float(rng.uniform(0.5, 3.0)), float(rng.uniform(0.2, 0.8))],
+                    "factor": 0.75,
+                }
+            )
+    if s.role == "bottom" and etype in ("deck", "slab", "pier_cap"):
+        for _ in range(int(rng.integers(1, 4))):
+            lst.append(
+                {
+                    "kind": "efflorescence",
+                    "centre_uv_m": [float(rng.uniform(0, eu)), float(rng.uniform(0, ev))],
+                    "size_uv_m": [float(rng.uniform(0.15, 0.6))] * 2,
+                    "factor": 1.45,
+                }
+            )
+    if rng.random() < 0.25:
+        lst.append(
+            {
+                "kind": "rust_stain",
+                "centre_uv_m": [float(rng.uniform(0, eu)), float(rng.uniform(0, ev))],
+                "size_uv_m": [float(rng.uniform(0.05, 0.2)), float(rng.uniform(0.2, 0.6))],
+                "factor": 0.8,
+            }
+        )
+    return lst

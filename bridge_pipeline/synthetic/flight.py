@@ -170,6 +170,58 @@ def _clearance_m(scene: Scene, p_world: np.ndarray) -> float:
     return best
 
 
+# A planned photo: (pass, position, look direction (bridge frame), pitch in degrees or
+# None: from the direction)
+_Planned = tuple[str, np.ndarray, np.ndarray, float | None]
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlightGeometry:
+    """Where one flight's passes run (bridge frame, metres), drawn once per flight.
+
+    Attributes
+    ----------
+    x0, x1, hw, z_top, z_sof : float
+        Deck ends, half width, deck top and soffit (from the scene layout).
+    x_lo, x_hi : float
+        Extent of the side passes along the axis (just beyond the abutment backs).
+    standoff, phase, dz : float
+        Side-pass distance from the parapet face, shift of the stations along the axis
+        and of every height (this date's variation).
+    z_low, z_high : float
+        Heights of the low (below the girders) and high (above the parapet) side rows.
+    y_under, z_under : float
+        The under-deck line: mid-bay between girders, at a fixed height.
+    sa, sb, g : float
+        The stretch flown under the deck and its length scale (``<= 1``, shorter
+        stretches get proportionally closer stations).
+    walls : bool
+        Pier walls (views under the deck stay within one span).
+    max_upward_pitch_deg : float
+        The gimbal's upward limit.
+    """
+
+    x0: float
+    x1: float
+    hw: float
+    z_top: float
+    z_sof: float
+    x_lo: float
+    x_hi: float
+    standoff: float
+    phase: float
+    dz: float
+    z_low: float
+    z_high: float
+    y_under: float
+    z_under: float
+    sa: float
+    sb: float
+    g: float
+    walls: bool
+    max_upward_pitch_deg: float
+
+
 def plan_flight(
     scene: Scene,
     intr: CameraIntrinsics,
@@ -181,11 +233,30 @@ def plan_flight(
 ) -> list[Shot]:
     """Plan and "fly" one flight; returns the shots in flight order."""
     lay = scene.layout
+    walls = lay.get("pier_type") == "wall" and bool(lay.get("pier_x_m"))
+    counts = _allocate(options.n_images, walls=walls)
+    geo = _flight_geometry(
+        lay, intr, options, rng, counts, walls=walls, max_upward_pitch_deg=max_upward_pitch_deg
+    )
+    plan = _plan_passes(geo, counts, date_index, rng)
+    return _fly(scene, geo, plan, options, rng)
+
+
+def _flight_geometry(
+    lay: dict,
+    intr: CameraIntrinsics,
+    options: FlightOptions,
+    rng: np.random.Generator,
+    counts: dict[str, int],
+    *,
+    walls: bool,
+    max_upward_pitch_deg: float,
+) -> _FlightGeometry:
+    """Draw this flight's standoff, station shift and height shift, and derive the rows
+    and the under-deck line and stretch from the layout (bridge frame, metres)."""
     x0, x1, hw = lay["x0_m"], lay["x1_m"], lay["half_width_m"]
     z_top, z_sof = lay["z_top_m"], lay["z_soffit_m"]
     xb0, xb1 = lay["abutment_back_x_m"]
-    walls = lay.get("pier_type") == "wall" and bool(lay.get("pier_x_m"))
-    counts = _allocate(options.n_images, walls=walls)
     fov_w = intr.width_px / intr.focal_px  # footprint width per metre of distance
     x_lo, x_hi = xb0 - 1.0, xb1 + 1.0
     n_side = max(counts["side-R"], counts["side-L"], 2)
@@ -196,75 +267,44 @@ def plan_flight(
     standoff *= float(rng.uniform(0.93, 1.07))
     phase = float(rng.uniform(-0.35, 0.35)) * spacing
     dz = float(rng.uniform(-0.3, 0.3))
-    z_low = max(z_sof - 0.9 + dz, 2.0)
-    z_high = z_top + lay["parapet_height_m"] + 4.0 + dz
-    y_face = hw  # parapet outer face
+    sa, sb = _under_stretch(lay, walls)
+    return _FlightGeometry(
+        x0=x0,
+        x1=x1,
+        hw=hw,
+        z_top=z_top,
+        z_sof=z_sof,
+        x_lo=x_lo,
+        x_hi=x_hi,
+        standoff=standoff,
+        phase=phase,
+        dz=dz,
+        z_low=max(z_sof - 0.9 + dz, 2.0),
+        z_high=z_top + lay["parapet_height_m"] + 4.0 + dz,
+        y_under=_under_line_y(lay),
+        z_under=1.8 + dz,
+        sa=sa,
+        sb=sb,
+        g=min(1.0, (sb - sa) / 20.0),  # shorter stretches, proportionally closer stations
+        walls=walls,
+        max_upward_pitch_deg=max_upward_pitch_deg,
+    )
 
-    # (pass, position, look direction (bridge frame), pitch in degrees or None: from the
-    # direction)
-    plan: list[tuple[str, np.ndarray, np.ndarray, float | None]] = []
 
-    def side(name: str, sgn: float, reverse: bool, n: int) -> None:
-        xs = np.linspace(x_lo, x_hi, n) + phase
-        if reverse:
-            xs = xs[::-1]
-        for i, x in enumerate(xs):
-            low = (i % 2 == 0) != (sgn > 0)
-            z = z_low if low else z_high
-            # the high row looks down enough to see the deck top, which ties it to the
-            # pass across the deck
-            pitch = 3.0 if low else -32.0
-            plan.append(
-                (name, np.array([x, sgn * (y_face + standoff), z]), np.array([0, -sgn, 0.0]), pitch)
-            )
-
-    xf0, xf1 = lay["abutment_front_x_m"]
-
-    def transition(sgn_y: float, end: int, n: int) -> None:
-        """A continuous path from the low row of side ``sgn_y`` to the under-deck line near
-        abutment ``end``: position, heading and pitch blend step by step from a side photo
-        (looking across the bridge, 3 deg up) to an under-deck one (along the axis, 27 deg
-        up). Reversed at the far end: the way out."""
-        # the under-deck photos all look along +x; so does the transition's last step
-        if end == 0:
-            x_side, x_deck = sa + max(1.5 * g, 1.0), sa + max(3.0 * g, 1.3)
-        else:
-            x_side, x_deck = sb - max(4.5 * g, 1.6), sb - max(6.0 * g, 2.0)
-        pts = []
-        for k in range(n):
-            f = (k + 1) / (n + 1)
-            y = sgn_y * (hw + standoff) * (1 - f) + y_under * f
-            z = z_low * (1 - f) + z_under * f
-            heading = math.radians(90.0 * f)  # 0: across the bridge, 90: along the axis
-            look = np.array([math.sin(heading), -sgn_y * math.cos(heading), 0.0])
-            pos = np.array([x_side + (x_deck - x_side) * f, y, z])
-            pts.append(("transition", pos, look, 3.0 + 24.0 * f))
-        if end == 1:
-            pts.reverse()  # leaving the underside
-        plan.extend(pts)
-
-    def across(sgn_y: float, n: int) -> None:
-        """Across the deck from a high-row station of side ``sgn_y``: the first photo is a
-        side photo (same height and pitch), the next ones move in to just outside the
-        parapet, higher and steeper (to 50 deg down), looking across the deck."""
-        xa = x0 + (x1 - x0) * float(rng.uniform(0.3, 0.45))
-        for k in range(n):
-            f = k / max(n - 1, 1)
-            y = sgn_y * ((hw + standoff) * (1 - f) + (hw + 1.0) * f)
-            z = z_high * (1 - f) + (z_top + 6.5 + dz) * f
-            plan.append(
-                ("across", np.array([xa, y, z]), np.array([0, -sgn_y, 0.0]), -32.0 - 18.0 * f)
-            )
-
-    # the under-deck line runs mid-bay between two girders (never in a girder's plane),
-    # in the bay farthest from the pier columns
+def _under_line_y(lay: dict) -> float:
+    """``y`` (bridge frame, metres) of the under-deck line: mid-bay between two girders
+    (never in a girder's plane), in the bay farthest from the pier columns."""
     cols = lay.get("column_y_m") or []
     girders = lay.get("girder_y_m") or []
     bays = [0.5 * (girders[i] + girders[i + 1]) for i in range(len(girders) - 1)] or [0.0]
-    y_under = max(bays, key=lambda y: (min((abs(y - c) for c in cols), default=0.0), -abs(y)))
-    z_under = 1.8 + dz
-    # the stretch flown under the deck: abutment to abutment under column piers; one span
-    # (the middle one) between pier walls, which block the view from span to span
+    return max(bays, key=lambda y: (min((abs(y - c) for c in cols), default=0.0), -abs(y)))
+
+
+def _under_stretch(lay: dict, walls: bool) -> tuple[float, float]:
+    """``(x_start, x_end)`` (bridge frame, metres) of the stretch flown under the deck:
+    abutment to abutment under column piers; one span (the middle one) between pier
+    walls, which block the view from span to span."""
+    xf0, xf1 = lay["abutment_front_x_m"]
     sa, sb = xf0, xf1
     piers = lay.get("pier_x_m") or []
     if walls:
@@ -273,35 +313,125 @@ def plan_flight(
         half_t = 0.5 * lay.get("pier_wall_thickness_m", 0.0)
         sa = edges[k] + (half_t if k > 0 else 0.0)
         sb = edges[k + 1] - (half_t if k + 1 < len(edges) - 1 else 0.0)
-    g = min(1.0, (sb - sa) / 20.0)  # shorter stretches, proportionally closer stations
+    return sa, sb
 
-    def under(n: int, exit_side: float) -> None:
-        # between pier walls look 35 deg off the axis toward the exit side: the views then
-        # see out past the deck edge, toward the transition back out
-        under_look = np.array([1.0, 0.0, 0.0])
-        if walls:
-            a_off = math.radians(35.0)
-            under_look = np.array([math.cos(a_off), exit_side * math.sin(a_off), 0.0])
-        xs = np.linspace(sa + max(4.5 * g, 1.6), sb - max(5.0 * g, 1.8), n) + phase * 0.3 * g
-        for i, x in enumerate(xs):
-            y = y_under + (0.15 if i % 2 else -0.15)
-            pitch = float(rng.uniform(25.0, min(29.0, max_upward_pitch_deg)))
-            plan.append(("under", np.array([x, y, z_under]), under_look, pitch))
 
+def _plan_passes(
+    geo: _FlightGeometry, counts: dict[str, int], date_index: int, rng: np.random.Generator
+) -> list[_Planned]:
+    """All planned photos in flight order: both sides (even dates start on the right),
+    across the deck, into the underside, under it, and out to the other side."""
     first_right = date_index % 2 == 0
     order = ["side-R", "side-L"] if first_right else ["side-L", "side-R"]
     s0 = -1.0 if order[0] == "side-R" else 1.0
     n_tr = counts.get("transition", 0)
-    side(order[0], s0, False, counts[order[0]])
-    side(order[1], -s0, True, counts[order[1]])
+    plan: list[_Planned] = []
+    plan += _side_pass(geo, order[0], s0, False, counts[order[0]])
+    plan += _side_pass(geo, order[1], -s0, True, counts[order[1]])
     if counts.get("across", 0):
-        across(-s0, counts["across"])  # from the side just flown
+        plan += _across_pass(geo, -s0, counts["across"], rng)  # from the side just flown
     # into the underside from the first side at the near end, out to the other side at
     # the far end
-    transition(s0, 0, (n_tr + 1) // 2)
-    under(counts["under"], -s0)
-    transition(-s0, 1, n_tr // 2)
+    plan += _transition_pass(geo, s0, 0, (n_tr + 1) // 2)
+    plan += _under_pass(geo, counts["under"], -s0, rng)
+    plan += _transition_pass(geo, -s0, 1, n_tr // 2)
+    return plan
 
+
+def _side_pass(
+    geo: _FlightGeometry, name: str, sgn: float, reverse: bool, n: int
+) -> list[_Planned]:
+    """``n`` photos along side ``sgn`` (+1: +y) at the standoff, alternating the low and
+    the high row, looking across the bridge."""
+    xs = np.linspace(geo.x_lo, geo.x_hi, n) + geo.phase
+    if reverse:
+        xs = xs[::-1]
+    y_face = geo.hw  # parapet outer face
+    out: list[_Planned] = []
+    for i, x in enumerate(xs):
+        low = (i % 2 == 0) != (sgn > 0)
+        z = geo.z_low if low else geo.z_high
+        # the high row looks down enough to see the deck top, which ties it to the
+        # pass across the deck
+        pitch = 3.0 if low else -32.0
+        out.append(
+            (name, np.array([x, sgn * (y_face + geo.standoff), z]), np.array([0, -sgn, 0.0]), pitch)
+        )
+    return out
+
+
+def _transition_pass(geo: _FlightGeometry, sgn_y: float, end: int, n: int) -> list[_Planned]:
+    """A continuous path from the low row of side ``sgn_y`` to the under-deck line near
+    abutment ``end``: position, heading and pitch blend step by step from a side photo
+    (looking across the bridge, 3 deg up) to an under-deck one (along the axis, 27 deg
+    up). Reversed at the far end: the way out."""
+    sa, sb, g = geo.sa, geo.sb, geo.g
+    # the under-deck photos all look along +x; so does the transition's last step
+    if end == 0:
+        x_side, x_deck = sa + max(1.5 * g, 1.0), sa + max(3.0 * g, 1.3)
+    else:
+        x_side, x_deck = sb - max(4.5 * g, 1.6), sb - max(6.0 * g, 2.0)
+    pts: list[_Planned] = []
+    for k in range(n):
+        f = (k + 1) / (n + 1)
+        y = sgn_y * (geo.hw + geo.standoff) * (1 - f) + geo.y_under * f
+        z = geo.z_low * (1 - f) + geo.z_under * f
+        heading = math.radians(90.0 * f)  # 0: across the bridge, 90: along the axis
+        look = np.array([math.sin(heading), -sgn_y * math.cos(heading), 0.0])
+        pos = np.array([x_side + (x_deck - x_side) * f, y, z])
+        pts.append(("transition", pos, look, 3.0 + 24.0 * f))
+    if end == 1:
+        pts.reverse()  # leaving the underside
+    return pts
+
+
+def _across_pass(
+    geo: _FlightGeometry, sgn_y: float, n: int, rng: np.random.Generator
+) -> list[_Planned]:
+    """Across the deck from a high-row station of side ``sgn_y``: the first photo is a
+    side photo (same height and pitch), the next ones move in to just outside the
+    parapet, higher and steeper (to 50 deg down), looking across the deck."""
+    x0, x1, hw = geo.x0, geo.x1, geo.hw
+    xa = x0 + (x1 - x0) * float(rng.uniform(0.3, 0.45))
+    out: list[_Planned] = []
+    for k in range(n):
+        f = k / max(n - 1, 1)
+        y = sgn_y * ((hw + geo.standoff) * (1 - f) + (hw + 1.0) * f)
+        z = geo.z_high * (1 - f) + (geo.z_top + 6.5 + geo.dz) * f
+        out.append(("across", np.array([xa, y, z]), np.array([0, -sgn_y, 0.0]), -32.0 - 18.0 * f))
+    return out
+
+
+def _under_pass(
+    geo: _FlightGeometry, n: int, exit_side: float, rng: np.random.Generator
+) -> list[_Planned]:
+    """``n`` upward photos (25-29 deg) along the under-deck line, zig-zagging 0.15 m
+    about it."""
+    sa, sb, g = geo.sa, geo.sb, geo.g
+    # between pier walls look 35 deg off the axis toward the exit side: the views then
+    # see out past the deck edge, toward the transition back out
+    under_look = np.array([1.0, 0.0, 0.0])
+    if geo.walls:
+        a_off = math.radians(35.0)
+        under_look = np.array([math.cos(a_off), exit_side * math.sin(a_off), 0.0])
+    xs = np.linspace(sa + max(4.5 * g, 1.6), sb - max(5.0 * g, 1.8), n) + geo.phase * 0.3 * g
+    out: list[_Planned] = []
+    for i, x in enumerate(xs):
+        y = geo.y_under + (0.15 if i % 2 else -0.15)
+        pitch = float(rng.uniform(25.0, min(29.0, geo.max_upward_pitch_deg)))
+        out.append(("under", np.array([x, y, geo.z_under]), under_look, pitch))
+    return out
+
+
+def _fly(
+    scene: Scene,
+    geo: _FlightGeometry,
+    plan: list[_Planned],
+    options: FlightOptions,
+    rng: np.random.Generator,
+) -> list[Shot]:
+    """Fly the plan: jitter each pose, keep it clear of the structure, time it and add
+    the GPS error (world frame, metres)."""
     R_wb = scene.bridge_from_world.T  # world_from_bridge
     shots: list[Shot] = []
     gps = options.gps
@@ -312,28 +442,18 @@ def plan_flight(
     time_s = 0.0
     prev_pass = None
     for name, pos_b, dir_b, pitch in plan:
-        pos_b = pos_b + rng.normal(0, options.jitter_position_m, 3)
-        # keep clear of the structure and the ground: under the deck move along the axis,
-        # elsewhere outward and up
-        if name == "under":
-            step = np.array([0.4, 0.0, 0.0])
-        else:
-            step = np.array([0.0, 0.4 * math.copysign(1.0, pos_b[1] or 1.0), 0.25])
-        for _ in range(40):
-            pw = R_wb @ pos_b
-            ground = float(scene.terrain_height(pw[None, :])[0])
-            if _clearance_m(scene, pw) >= 0.8 and pw[2] >= ground + 1.0:
-                break
-            pos_b = pos_b + step
-        else:
-            raise RuntimeError(f"could not place a {name} photo clear of the structure")
+        pos_b = _clear_position(
+            scene, R_wb, name, pos_b + rng.normal(0, options.jitter_position_m, 3)
+        )
         pw = R_wb @ pos_b
         dw = R_wb @ dir_b
         if pitch is None:  # from the look direction, within the gimbal's range
             pitch = math.degrees(math.asin(float(np.clip(dw[2], -1, 1))))
         heading = _heading_of(dw) + float(rng.normal(0, options.jitter_heading_deg))
         pitch_j = float(
-            np.clip(pitch + rng.normal(0, options.jitter_pitch_deg), -89.0, max_upward_pitch_deg)
+            np.clip(
+                pitch + rng.normal(0, options.jitter_pitch_deg), -89.0, geo.max_upward_pitch_deg
+            )
         )
         roll = float(rng.normal(0, options.jitter_roll_deg))
         R, t = look_at_cam_from_world(pw, heading, pitch_j, roll)
@@ -343,30 +463,10 @@ def plan_flight(
                 time_s += float(rng.uniform(15.0, 40.0))
         prev_pass = name
         under_deck = bool(
-            lay["x0_m"] < pos_b[0] < lay["x1_m"] and abs(pos_b[1]) < hw and pos_b[2] < z_sof
+            geo.x0 < pos_b[0] < geo.x1 and abs(pos_b[1]) < geo.hw and pos_b[2] < geo.z_sof
         )
-        drift = drift + np.array(
-            [
-                rng.normal(0, gps.drift_h_m),
-                rng.normal(0, gps.drift_h_m),
-                rng.normal(0, gps.drift_v_m),
-            ]
-        )
-        white = np.array(
-            [
-                rng.normal(0, gps.white_h_m),
-                rng.normal(0, gps.white_h_m),
-                rng.normal(0, gps.white_v_m),
-            ]
-        )
-        if under_deck:
-            white += np.array(
-                [
-                    rng.normal(0, gps.under_deck_h_m),
-                    rng.normal(0, gps.under_deck_h_m),
-                    rng.normal(0, gps.under_deck_v_m),
-                ]
-            )
+        step, white = _gps_step(gps, under_deck, rng)
+        drift = drift + step
         shots.append(
             Shot(
                 index=len(shots),
@@ -383,3 +483,49 @@ def plan_flight(
             )
         )
     return shots
+
+
+def _clear_position(scene: Scene, R_wb: np.ndarray, name: str, pos_b: np.ndarray) -> np.ndarray:
+    """``pos_b`` (bridge frame, metres) moved clear of the structure (0.8 m) and the ground
+    (1 m) in 0.4 m steps: under the deck along the axis, elsewhere outward and up."""
+    if name == "under":
+        step = np.array([0.4, 0.0, 0.0])
+    else:
+        step = np.array([0.0, 0.4 * math.copysign(1.0, pos_b[1] or 1.0), 0.25])
+    for _ in range(40):
+        pw = R_wb @ pos_b
+        ground = float(scene.terrain_height(pw[None, :])[0])
+        if _clearance_m(scene, pw) >= 0.8 and pw[2] >= ground + 1.0:
+            return pos_b
+        pos_b = pos_b + step
+    raise RuntimeError(f"could not place a {name} photo clear of the structure")
+
+
+def _gps_step(
+    gps: GpsNoise, under_deck: bool, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One fix's drift increment and white noise (world x, y, z, metres); the white noise
+    has extra multipath under the deck."""
+    drift = np.array(
+        [
+            rng.normal(0, gps.drift_h_m),
+            rng.normal(0, gps.drift_h_m),
+            rng.normal(0, gps.drift_v_m),
+        ]
+    )
+    white = np.array(
+        [
+            rng.normal(0, gps.white_h_m),
+            rng.normal(0, gps.white_h_m),
+            rng.normal(0, gps.white_v_m),
+        ]
+    )
+    if under_deck:
+        white += np.array(
+            [
+                rng.normal(0, gps.under_deck_h_m),
+                rng.normal(0, gps.under_deck_h_m),
+                rng.normal(0, gps.under_deck_v_m),
+            ]
+        )
+    return drift, white

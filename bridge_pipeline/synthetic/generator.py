@@ -51,9 +51,15 @@ from bridge_pipeline.synthetic.bridges import BRIDGE_FAMILIES, Scene, build_scen
 from bridge_pipeline.synthetic.camera import (
     CAMERA_PRESETS,
     CameraIntrinsics,
+    CameraPreset,
     quaternion_wxyz_from_matrix,
 )
-from bridge_pipeline.synthetic.defects import Defect, defects_for_dates, make_distractors
+from bridge_pipeline.synthetic.defects import (
+    Defect,
+    Distractors,
+    defects_for_dates,
+    make_distractors,
+)
 from bridge_pipeline.synthetic.exif import build_exif, build_xmp
 from bridge_pipeline.synthetic.flight import FlightOptions, GimbalNoise, GpsNoise, Shot, plan_flight
 from bridge_pipeline.synthetic.geo import (
@@ -67,10 +73,11 @@ from bridge_pipeline.synthetic.render import (
     RenderContext,
     SensorOptions,
     ShotOptions,
+    StainAtlas,
     build_stain_atlas,
     render_image,
 )
-from bridge_pipeline.synthetic.texture import build_texture_bank
+from bridge_pipeline.synthetic.texture import TextureBank, build_texture_bank
 from bridge_pipeline.synthetic.truth import (
     TRUTH_DIR,
     TRUTH_FORMAT,
@@ -396,12 +403,7 @@ def generate(
     """
     landing = Path(landing_root)
     uploads = [landing / config.bridge_id / d for d in config.dates]
-    todo = []
-    for k, up in enumerate(uploads):
-        if _upload_state(up, config.upload_hash(k)) == "reuse":
-            log.info("reusing %s (same options)", up)
-        else:
-            todo.append(k)
+    todo = _dates_to_write(config, uploads)
     if not todo:
         return uploads
 
@@ -415,104 +417,38 @@ def generate(
     scratch = Path(tempfile.mkdtemp(prefix="bridge-synth-"))
     stacks: dict[int, contextlib.ExitStack] = {}
     try:
-        seed = config.seed
-        intr = config.intrinsics()
-        preset = CAMERA_PRESETS[config.camera]
         t0 = time.perf_counter()
-        scene = _build_scene(config)
-        bank = build_texture_bank(_rng(seed, 2))
-        distractors = make_distractors(scene, _rng(seed, 3))
-        atlas = build_stain_atlas(scene, distractors, _rng(seed, 4))
-        history = defects_for_dates(
-            scene,
-            _ss(seed, 5),
-            max(todo) + 1,
-            cracks=config.cracks,
-            pattern_areas=config.pattern_areas,
-            spalls=config.spalls,
-            new_cracks_per_date=config.new_cracks_per_date,
-        )
-        shared = (scene, bank, atlas, distractors, intr, config.sensor)
-        shared_path = _dump(shared, scratch / "shared.pkl") if pool else "shared"
-        log.info(
-            "%s scene, textures and defects built in %.1f s",
-            config.family,
-            time.perf_counter() - t0,
-        )
-        tn_az = true_north_grid_azimuth_deg(config.origin)
-        tz = dt.timezone(dt.timedelta(hours=round(config.origin.lon_deg / 15.0)))
-
+        shared = _build_shared(config, todo, scratch, pool, t0)
         plans: dict[int, dict[str, Any]] = {}
         for k in todo:
             stack = contextlib.ExitStack()
             stacks[k] = stack
             stage = stack.enter_context(atomic_dir(uploads[k]))
             (stage / TRUTH_DIR / "masks").mkdir(parents=True)
-            date = dt.date.fromisoformat(config.dates[k])
-            hour = config.start_hour_local
-            if hour is None:
-                hour = float(_rng(seed, 100, k).uniform(9.5, 14.5))
-            start_local = dt.datetime.combine(date, dt.time(0), tzinfo=tz) + dt.timedelta(
-                seconds=round(hour * 3600)
-            )
-            shots = _plan(config, scene, k)
-            mid = start_local + dt.timedelta(seconds=shots[-1].time_s / 2)
-            lighting = make_lighting(
-                scene, mid, config.origin.lat_deg, config.origin.lon_deg, tn_az, _rng(seed, 102, k)
-            )
-            plan = {
-                "shots": shots,
-                "defects": history[k],
-                "start_local": start_local,
-                "lighting": lighting,
-                "distractors": distractors,
-                "stage": stage,
-            }
-            key = f"{config.upload_hash(k)}"
-            if pool:
-                date_path = _dump((history[k], lighting), scratch / f"date{k}.pkl")
-            else:
-                date_path = key
-                _CONTEXTS[key] = RenderContext.build(
-                    scene, bank, atlas, distractors, history[k], lighting, intr, config.sensor
-                )
-            plan["tasks"] = _tasks(
-                config,
-                k,
-                plan,
-                scene,
-                preset,
-                stage,
-                tn_az,
-                context_key=key,
-                shared_path=shared_path,
-                date_path=date_path,
-            )
-            if pool:
-                plan["futures"] = [pool.submit(_render_task, task) for task in plan["tasks"]]
-            plans[k] = plan
+            plans[k] = _plan_date(config, k, shared, stage, pool, scratch)
         points = npz_bytes(
-            surface_points(scene, _rng(seed, 6), density_per_m2=config.point_density_per_m2)
+            surface_points(
+                shared.scene, _rng(config.seed, 6), density_per_m2=config.point_density_per_m2
+            )
         )
         done = 0
         for k in todo:
             plan = plans[k]
-            infos = []
-            if pool:
-                for fut in plan["futures"]:
-                    infos.append(fut.result())
-                    done += 1
-                    if progress:
-                        progress(done, total)
-            else:
-                for task in plan["tasks"]:
-                    infos.append(_render_task(task))
-                    done += 1
-                    if progress:
-                        progress(done, total)
+            infos, done = _collect_renders(plan, pool, progress, done, total)
             plan["points_npz"] = points
             stage = plan["stage"]
-            _write_upload(config, k, stage, scene, intr, preset, plan, plan["tasks"], infos, tn_az)
+            _write_upload(
+                config,
+                k,
+                stage,
+                shared.scene,
+                shared.intr,
+                shared.preset,
+                plan,
+                plan["tasks"],
+                infos,
+                shared.tn_az,
+            )
             write_ready(stage, manifest=True)
             stacks.pop(k).close()  # rename the finished upload into place
             log.info(
@@ -533,6 +469,168 @@ def generate(
         _PARTS.clear()
         shutil.rmtree(scratch, ignore_errors=True)
     return uploads
+
+
+def _dates_to_write(config: SynthConfig, uploads: list[Path]) -> list[int]:
+    """Indices of the dates whose upload is missing or was made with other options."""
+    todo = []
+    for k, up in enumerate(uploads):
+        if _upload_state(up, config.upload_hash(k)) == "reuse":
+            log.info("reusing %s (same options)", up)
+        else:
+            todo.append(k)
+    return todo
+
+
+@dataclasses.dataclass(frozen=True)
+class _Shared:
+    """What every date of a series shares: the scene, its textures, stains and defect
+    history, the camera, and where workers find them (``shared_path``)."""
+
+    scene: Scene
+    bank: TextureBank
+    distractors: Distractors
+    atlas: StainAtlas
+    history: list[list[Defect]]
+    intr: CameraIntrinsics
+    preset: CameraPreset
+    shared_path: str
+    tn_az: float  # true north's grid azimuth at the origin, degrees
+    tz: dt.timezone  # local standard time of the origin's longitude
+
+
+def _build_shared(
+    config: SynthConfig,
+    todo: list[int],
+    scratch: Path,
+    pool: cf.ProcessPoolExecutor | None,
+    t0: float,
+) -> _Shared:
+    """Build the scene, textures, stain atlas and defects up to the last date to write;
+    pickle them into ``scratch`` for the workers when there is a pool."""
+    seed = config.seed
+    intr = config.intrinsics()
+    preset = CAMERA_PRESETS[config.camera]
+    scene = _build_scene(config)
+    bank = build_texture_bank(_rng(seed, 2))
+    distractors = make_distractors(scene, _rng(seed, 3))
+    atlas = build_stain_atlas(scene, distractors, _rng(seed, 4))
+    history = defects_for_dates(
+        scene,
+        _ss(seed, 5),
+        max(todo) + 1,
+        cracks=config.cracks,
+        pattern_areas=config.pattern_areas,
+        spalls=config.spalls,
+        new_cracks_per_date=config.new_cracks_per_date,
+    )
+    shared = (scene, bank, atlas, distractors, intr, config.sensor)
+    shared_path = _dump(shared, scratch / "shared.pkl") if pool else "shared"
+    log.info(
+        "%s scene, textures and defects built in %.1f s",
+        config.family,
+        time.perf_counter() - t0,
+    )
+    return _Shared(
+        scene=scene,
+        bank=bank,
+        distractors=distractors,
+        atlas=atlas,
+        history=history,
+        intr=intr,
+        preset=preset,
+        shared_path=shared_path,
+        tn_az=true_north_grid_azimuth_deg(config.origin),
+        tz=dt.timezone(dt.timedelta(hours=round(config.origin.lon_deg / 15.0))),
+    )
+
+
+def _plan_date(
+    config: SynthConfig,
+    k: int,
+    sh: _Shared,
+    stage: Path,
+    pool: cf.ProcessPoolExecutor | None,
+    scratch: Path,
+) -> dict[str, Any]:
+    """Date ``k``'s flight: start time, shots, light and render tasks, queued on the pool
+    (or its render context registered in-process)."""
+    seed = config.seed
+    date = dt.date.fromisoformat(config.dates[k])
+    hour = config.start_hour_local
+    if hour is None:
+        hour = float(_rng(seed, 100, k).uniform(9.5, 14.5))
+    start_local = dt.datetime.combine(date, dt.time(0), tzinfo=sh.tz) + dt.timedelta(
+        seconds=round(hour * 3600)
+    )
+    shots = _plan(config, sh.scene, k)
+    mid = start_local + dt.timedelta(seconds=shots[-1].time_s / 2)
+    lighting = make_lighting(
+        sh.scene, mid, config.origin.lat_deg, config.origin.lon_deg, sh.tn_az, _rng(seed, 102, k)
+    )
+    plan = {
+        "shots": shots,
+        "defects": sh.history[k],
+        "start_local": start_local,
+        "lighting": lighting,
+        "distractors": sh.distractors,
+        "stage": stage,
+    }
+    key = f"{config.upload_hash(k)}"
+    if pool:
+        date_path = _dump((sh.history[k], lighting), scratch / f"date{k}.pkl")
+    else:
+        date_path = key
+        _CONTEXTS[key] = RenderContext.build(
+            sh.scene,
+            sh.bank,
+            sh.atlas,
+            sh.distractors,
+            sh.history[k],
+            lighting,
+            sh.intr,
+            config.sensor,
+        )
+    plan["tasks"] = _tasks(
+        config,
+        k,
+        plan,
+        sh.scene,
+        sh.preset,
+        stage,
+        sh.tn_az,
+        context_key=key,
+        shared_path=sh.shared_path,
+        date_path=date_path,
+    )
+    if pool:
+        plan["futures"] = [pool.submit(_render_task, task) for task in plan["tasks"]]
+    return plan
+
+
+def _collect_renders(
+    plan: dict[str, Any],
+    pool: cf.ProcessPoolExecutor | None,
+    progress: Callable[[int, int], None] | None,
+    done: int,
+    total: int,
+) -> tuple[list[dict[str, Any]], int]:
+    """Wait for (or run, without a pool) a date's render tasks, in shot order; returns
+    their infos and the updated count of images done."""
+    infos = []
+    if pool:
+        for fut in plan["futures"]:
+            infos.append(fut.result())
+            done += 1
+            if progress:
+                progress(done, total)
+    else:
+        for task in plan["tasks"]:
+            infos.append(_render_task(task))
+            done += 1
+            if progress:
+                progress(done, total)
+    return infos, done
 
 
 def _tasks(
@@ -594,10 +692,41 @@ def _tasks(
 
 
 def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, tasks, infos, tn_az):
-    date = config.dates[k]
+    """Write date ``k``'s ground truth (``_truth/``) and ``flight.json`` into ``stage``;
+    the photos and masks are already there."""
     defects: list[Defect] = plan["defects"]
     truth = stage / TRUTH_DIR
-    origin = config.origin
+    cams = _camera_records(config.origin, tasks, infos, defects)
+    meta = _truth_meta(config, k, scene, intr, preset, plan, len(tasks), defects, tn_az)
+    (truth / "truth.json").write_text(dumps(meta), encoding="utf-8")
+    (truth / "cameras.json").write_text(dumps_records(cams), encoding="utf-8")
+    (truth / "elements.json").write_text(dumps_records(elements_record(scene)), encoding="utf-8")
+    (truth / "scene.obj").write_text(obj_text(scene), encoding="utf-8")
+    (truth / "surface_points.npz").write_bytes(plan["points_npz"])
+    (truth / "defects.json").write_text(
+        dumps_records(defects_record(scene, defects, list(config.dates))), encoding="utf-8"
+    )
+    (truth / "distractors.json").write_text(
+        dumps(distractors_record(scene, plan["distractors"])), encoding="utf-8"
+    )
+    colmap = truth / "colmap"
+    colmap.mkdir()
+    for name, text in colmap_text_model(
+        intr, [(t["name"], t["shot"].R, t["shot"].t) for t in tasks]
+    ).items():
+        (colmap / name).write_text(text, encoding="utf-8")
+    flight = _flight_record(config, k, scene, intr, preset, len(tasks))
+    (stage / FLIGHT_FILE).write_text(dumps(flight), encoding="utf-8")
+
+
+def _camera_records(
+    origin: GeodeticOrigin,
+    tasks: list[dict[str, Any]],
+    infos: list[dict[str, Any]],
+    defects: list[Defect],
+) -> list[dict[str, Any]]:
+    """One ``cameras.json`` record per photo: true pose (world frame), recorded and true
+    GPS, recorded gimbal angles, exposure and what the photo sees."""
     true_llh = world_to_geodetic(origin, np.array([t["shot"].centre_world for t in tasks]))
     cams = []
     for task, info, llh in zip(tasks, infos, true_llh, strict=True):
@@ -649,14 +778,46 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
                 "mask": f"masks/{Path(task['name']).stem}.png",
             }
         )
-    lighting = plan["lighting"]
-    e0, n0 = origin.utm_m
-    meta = {
+    return cams
+
+
+_MASK_CONVENTION = (
+    "16-bit PNG; value k marks the defect whose mask_value is k. Crack pixels: crossed by "
+    "the projected centreline, or centre within half the projected width; spall pixels: "
+    "the centre's ray hits the spall outline; only where the defect's surface is visible."
+)
+
+_TRUTH_FILES = {
+    "cameras.json": "per image: true pose, GPS recorded and true, visible defects",
+    "colmap/": "true model in COLMAP text format",
+    "elements.json": "elements with AASHTO numbers and triangle meshes",
+    "scene.obj": "all meshes, one object per element",
+    "surface_points.npz": "labelled point sample of the visible surfaces",
+    "defects.json": "defects at this date in world coordinates",
+    "distractors.json": "defect look-alikes (joints, markings, stains)",
+    "masks/": "per-image 16-bit defect instance masks",
+}
+
+
+def _truth_meta(
+    config: SynthConfig,
+    k: int,
+    scene: Scene,
+    intr: CameraIntrinsics,
+    preset: CameraPreset,
+    plan: dict[str, Any],
+    n_images: int,
+    defects: list[Defect],
+    tn_az: float,
+) -> dict[str, Any]:
+    """``truth.json`` of date ``k``: options, bridge, frames, camera, light and counts."""
+    origin = config.origin
+    return {
         "format": TRUTH_FORMAT,
         "generator_version": GENERATOR_VERSION,
         "upload_hash": config.upload_hash(k),
         "config": config.to_dict(),
-        "date": date,
+        "date": config.dates[k],
         "date_index": k,
         "dates": list(config.dates),
         "bridge": {
@@ -668,24 +829,7 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
             "layout_bridge_frame": scene.layout,
             "world_from_bridge": _r(scene.bridge_from_world.T, 9),
         },
-        "frame": {
-            "world": (
-                f"UTM zone EPSG:{origin.epsg} minus the origin: x = E - {e0:.4f}, "
-                f"y = N - {n0:.4f} (grid east/north, metres), "
-                f"z = WGS 84 ellipsoidal height - {origin.height_m} m (up)"
-            ),
-            "epsg": origin.epsg,
-            "origin_projected_m": [round(e0, 4), round(n0, 4), origin.height_m],
-            "true_north_grid_azimuth_deg": round(tn_az, 6),
-            "camera": "COLMAP: x right, y down, z forward; cam_from_world x_cam = R x_world + t",
-            "pixels": (
-                "origin at the top-left corner of the image; pixel (r, c) centre = (c+0.5, r+0.5)"
-            ),
-            "bridge": (
-                "bridge frame: x along the axis, y across (left), z up; "
-                "world = world_from_bridge @ bridge"
-            ),
-        },
+        "frame": _frame_record(origin, tn_az),
         "origin": origin.to_dict(),
         "camera": {
             **intr.to_dict(),
@@ -693,14 +837,14 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
             "model_name": preset.model,
             "uav": preset.uav,
         },
-        "lighting": lighting.to_dict(),
+        "lighting": plan["lighting"].to_dict(),
         "flight_start_local": plan["start_local"].isoformat(),
         "gps_noise": config.gps.to_dict(),
         "gps_altitude_reference": (
             "WGS 84 ellipsoidal height (EXIF GPSAltitude, XMP AbsoluteAltitude)"
         ),
         "counts": {
-            "images": len(tasks),
+            "images": n_images,
             "defects": len(defects),
             "cracks": sum(d.kind == "crack" for d in defects),
             "pattern_cracking": sum(d.kind == "pattern_cracking" for d in defects),
@@ -708,42 +852,47 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
             "elements": len(scene.elements),
             "bridge_elements": sum(e.is_bridge for e in scene.elements),
         },
-        "mask_convention": (
-            "16-bit PNG; value k marks the defect whose mask_value is k. Crack pixels: crossed by "
-            "the projected centreline, or centre within half the projected width; spall pixels: "
-            "the centre's ray hits the spall outline; only where the defect's surface is visible."
-        ),
-        "files": {
-            "cameras.json": "per image: true pose, GPS recorded and true, visible defects",
-            "colmap/": "true model in COLMAP text format",
-            "elements.json": "elements with AASHTO numbers and triangle meshes",
-            "scene.obj": "all meshes, one object per element",
-            "surface_points.npz": "labelled point sample of the visible surfaces",
-            "defects.json": "defects at this date in world coordinates",
-            "distractors.json": "defect look-alikes (joints, markings, stains)",
-            "masks/": "per-image 16-bit defect instance masks",
-        },
+        "mask_convention": _MASK_CONVENTION,
+        "files": dict(_TRUTH_FILES),
     }
-    (truth / "truth.json").write_text(dumps(meta), encoding="utf-8")
-    (truth / "cameras.json").write_text(dumps_records(cams), encoding="utf-8")
-    (truth / "elements.json").write_text(dumps_records(elements_record(scene)), encoding="utf-8")
-    (truth / "scene.obj").write_text(obj_text(scene), encoding="utf-8")
-    (truth / "surface_points.npz").write_bytes(plan["points_npz"])
-    (truth / "defects.json").write_text(
-        dumps_records(defects_record(scene, defects, list(config.dates))), encoding="utf-8"
-    )
-    (truth / "distractors.json").write_text(
-        dumps(distractors_record(scene, plan["distractors"])), encoding="utf-8"
-    )
-    colmap = truth / "colmap"
-    colmap.mkdir()
-    for name, text in colmap_text_model(
-        intr, [(t["name"], t["shot"].R, t["shot"].t) for t in tasks]
-    ).items():
-        (colmap / name).write_text(text, encoding="utf-8")
-    flight = {
-        "bridge_name": scene.bridge_name,
+
+
+def _frame_record(origin: GeodeticOrigin, tn_az: float) -> dict[str, Any]:
+    """``truth.json``'s description of the world, camera, pixel and bridge frames."""
+    e0, n0 = origin.utm_m
+    return {
+        "world": (
+            f"UTM zone EPSG:{origin.epsg} minus the origin: x = E - {e0:.4f}, "
+            f"y = N - {n0:.4f} (grid east/north, metres), "
+            f"z = WGS 84 ellipsoidal height - {origin.height_m} m (up)"
+        ),
         "epsg": origin.epsg,
+        "origin_projected_m": [round(e0, 4), round(n0, 4), origin.height_m],
+        "true_north_grid_azimuth_deg": round(tn_az, 6),
+        "camera": "COLMAP: x right, y down, z forward; cam_from_world x_cam = R x_world + t",
+        "pixels": (
+            "origin at the top-left corner of the image; pixel (r, c) centre = (c+0.5, r+0.5)"
+        ),
+        "bridge": (
+            "bridge frame: x along the axis, y across (left), z up; "
+            "world = world_from_bridge @ bridge"
+        ),
+    }
+
+
+def _flight_record(
+    config: SynthConfig,
+    k: int,
+    scene: Scene,
+    intr: CameraIntrinsics,
+    preset: CameraPreset,
+    n_images: int,
+) -> dict[str, Any]:
+    """``flight.json`` of date ``k``: what a pilot's upload declares (name, EPSG, UAV,
+    camera block, GPS accuracy)."""
+    return {
+        "bridge_name": scene.bridge_name,
+        "epsg": config.origin.epsg,
         "operator": _OPERATOR,
         "uav": preset.uav,
         "notes": (
@@ -752,8 +901,8 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
             "EXIF GPSAltitude is the WGS 84 ellipsoidal height."
         ),
         "synthetic": True,
-        "date": date,
-        "images": len(tasks),
+        "date": config.dates[k],
+        "images": n_images,
         "camera": {
             "make": preset.make,
             "model": preset.model,
@@ -775,7 +924,6 @@ def _write_upload(config, k, stage: Path, scene: Scene, intr, preset, plan, task
             "vertical_sigma_m": config.gps.bias_v_m,
         },
     }
-    (stage / FLIGHT_FILE).write_text(dumps(flight), encoding="utf-8")
 
 
 def generate_sample(

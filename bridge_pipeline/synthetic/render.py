@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
@@ -367,6 +368,53 @@ def _texture_offsets_m(surface_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return off_u.astype(np.float32), off_v.astype(np.float32)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Hits:
+    """The pixels that hit a surface, sorted by (material, surface): per-surface parameters
+    become scalars and per-material work runs on contiguous slices.
+
+    ``pix`` (N,) are flat pixel indices in that order; group ``g`` (one surface,
+    ``group_surf[g]``) is ``pix[starts[g] : starts[g] + counts[g]]``.
+    """
+
+    pix: np.ndarray
+    starts: np.ndarray
+    counts: np.ndarray
+    group_surf: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.pix)
+
+    def groups(self) -> Iterator[tuple[int, int, int]]:
+        """``(surface id, start, count)`` of each group, as Python ints."""
+        return zip(
+            self.group_surf.tolist(), self.starts.tolist(), self.counts.tolist(), strict=True
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class _HitGeometry:
+    """Per hit pixel (in :class:`_Hits` order): the hit point in the camera frame (metres,
+    structure of arrays: no (N, 3) temporaries), its texture coordinates (metres), the
+    cosine of the incidence angle, the sun's ``n . l`` and the pixel footprint on the
+    surface (metres, for the mip level). ``C`` is the camera centre (world, metres) and
+    ``rx, ry, rl`` the ray components of every pixel (see :func:`_ray_components`)."""
+
+    C: np.ndarray
+    rx: np.ndarray
+    ry: np.ndarray
+    rl: np.ndarray
+    z: np.ndarray
+    xc: np.ndarray
+    yc: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    cos_inc: np.ndarray
+    ndl: np.ndarray
+    fp: np.ndarray
+
+
 def render_image(
     ctx: RenderContext,
     R: np.ndarray,
@@ -389,14 +437,39 @@ def render_image(
         id: pixel count}, ``sky_fraction``, ``exposure_gain``.
     """
     clock = _Clock(timings)
-    intr = ctx.intr
-    H, W = intr.height_px, intr.width_px
-    scene = ctx.scene
-    surf2d, depth2d = cast_pinhole(scene.prims, intr, R, t)
+    H, W = ctx.intr.height_px, ctx.intr.width_px
+    surf2d, depth2d = cast_pinhole(ctx.scene.prims, ctx.intr, R, t)
     clock("raycast")
     surf_flat = surf2d.ravel()
-    # pixels that hit a surface, sorted by (material, surface): per-surface parameters
-    # become scalars and per-material work runs on contiguous slices
+    hits = _sort_hits(ctx, surf_flat)
+    geo = _hit_geometry(ctx, R, t, depth2d, hits)
+    clock("geometry")
+    albedo, mat_of_group = _material_albedo(ctx, hits, geo, shot)
+    clock("materials")
+    mask_flat = np.zeros(H * W, dtype=np.uint16)
+    defect_px: dict[int, int] = {}
+    _apply_stains_decor_spalls(ctx, hits, geo, albedo, mask_flat, defect_px)
+    clock("stains_decor_spalls")
+    dark = _draw_cracks(
+        ctx, R, t, surf2d, set(hits.group_surf.tolist()), mask_flat.reshape(H, W), defect_px
+    )
+    if dark is not None:
+        dk = dark.ravel()[hits.pix]
+        nz_ = np.flatnonzero(dk)
+        albedo[nz_] *= (1.0 - np.float32(_CRACK_DARKNESS / 255.0) * dk[nz_])[:, None]
+    clock("cracks")
+    radiance = _radiance(ctx, R, hits, geo, albedo, mat_of_group)
+    clock("light")
+    sky = np.flatnonzero(surf_flat < 0)
+    img = _assemble_image(ctx, R, hits, geo, radiance, sky)
+    rgb, gain = _camera_response(ctx, shot, img, radiance)
+    clock("camera")
+    info = _image_info(ctx.scene, hits, defect_px, len(sky) / (H * W), gain)
+    return rgb, mask_flat.reshape(H, W), info
+
+
+def _sort_hits(ctx: RenderContext, surf_flat: np.ndarray) -> _Hits:
+    """Group the pixels that hit a surface (``surf_flat >= 0``) by (material, surface)."""
     hit_idx = np.flatnonzero(surf_flat >= 0)
     key = ctx.sort_rank[surf_flat[hit_idx]]
     order = np.argsort(key, kind="stable")
@@ -410,6 +483,16 @@ def render_image(
         group_surf = ctx.rank_surface[key[starts]]
     else:
         starts = counts = group_surf = np.zeros(0, dtype=np.int64)
+    return _Hits(pix, starts, counts, group_surf)
+
+
+def _hit_geometry(
+    ctx: RenderContext, R: np.ndarray, t: np.ndarray, depth2d: np.ndarray, hits: _Hits
+) -> _HitGeometry:
+    """Hit points, texture coordinates, incidence, sun ``n . l`` and footprints of the hit
+    pixels, one surface group at a time."""
+    intr, scene, pix = ctx.intr, ctx.scene, hits.pix
+    N = hits.n
     C = (-R.T @ t).astype(np.float64)
     rx, ry, rl = _ray_components(intr)
     z = depth2d.ravel()[pix]
@@ -422,7 +505,7 @@ def render_image(
     cos_inc = np.empty(N, np.float32)
     ndl = np.empty(N, np.float32)
     sun = ctx.lighting.sun_dir_world
-    for s, a, c in zip(group_surf.tolist(), starts.tolist(), counts.tolist(), strict=True):
+    for s, a, c in hits.groups():
         b = a + c
         srf = scene.surfaces[s]
         co = C - srf.tex_origin_world_m
@@ -450,10 +533,16 @@ def render_image(
     # 1/cos), a compromise between blur and aliasing on surfaces seen at grazing angles
     fp = z * ray_len / np.float32(intr.focal_px) / np.sqrt(np.maximum(cos_inc, np.float32(0.05)))
     fp = np.maximum(fp, np.float32(1e-4))
+    return _HitGeometry(C, rx, ry, rl, z, xc, yc, u, v, cos_inc, ndl, fp)
 
-    clock("geometry")
-    # ---- albedo: materials, stain maps, decor
-    albedo = np.empty((N, 3), dtype=np.float32)
+
+def _material_albedo(
+    ctx: RenderContext, hits: _Hits, geo: _HitGeometry, shot: ShotOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo ``(N, 3)`` of the hit pixels from their materials' tiles, one material (a
+    contiguous slice) at a time; also returns the material index of each group."""
+    starts, counts, group_surf = hits.starts, hits.counts, hits.group_surf
+    albedo = np.empty((hits.n, 3), dtype=np.float32)
     mat_of_group = ctx.material_index[group_surf]
     for mi in np.unique(mat_of_group).tolist():
         gsel = np.flatnonzero(mat_of_group == mi)
@@ -463,22 +552,34 @@ def render_image(
         # each surface samples its own region of the material's tiles: same-sized
         # surfaces (girders side by side, columns) would otherwise look identical
         off_u, off_v = _texture_offsets_m(group_surf[gsel])
-        uu = u[a:b] + np.repeat(off_u, counts[gsel])
-        vv = v[a:b] + np.repeat(off_v, counts[gsel])
+        uu = geo.u[a:b] + np.repeat(off_u, counts[gsel])
+        vv = geo.v[a:b] + np.repeat(off_v, counts[gsel])
         if m.flows:
             uu = uu + np.float32(0.35 * shot.time_s)
             vv = vv + np.float32(0.11 * shot.time_s)
-        albedo[a:b] = material_albedo(ctx.bank, m, uu, vv, fp[a:b])
-    clock("materials")
+        albedo[a:b] = material_albedo(ctx.bank, m, uu, vv, geo.fp[a:b])
+    return albedo, mat_of_group
+
+
+def _apply_stains_decor_spalls(
+    ctx: RenderContext,
+    hits: _Hits,
+    geo: _HitGeometry,
+    albedo: np.ndarray,
+    mask_flat: np.ndarray,
+    defect_px: dict[int, int],
+) -> None:
+    """Formwork joints, tie holes, markings and spalls per surface, then the stain atlas
+    factor, into ``albedo`` (in place); spalls also write ``mask_flat`` and
+    ``defect_px``."""
     at = ctx.atlas
-    ax = np.empty(N, np.float32)
-    ay = np.empty(N, np.float32)
+    u, v, fp, pix = geo.u, geo.v, geo.fp, hits.pix
+    ax = np.empty(hits.n, np.float32)
+    ay = np.empty(hits.n, np.float32)
     dist = ctx.distractors
-    mask_flat = np.zeros(H * W, dtype=np.uint16)
-    defect_px: dict[int, int] = {}
     spall_mat = MATERIALS["spall"]
     spalls_by_surface = ctx.spalls_by_surface
-    for s, a, c in zip(group_surf.tolist(), starts.tolist(), counts.tolist(), strict=True):
+    for s, a, c in hits.groups():
         b = a + c
         ax[a:b] = at.x0[s] + np.clip(u[a:b] * np.float32(1.0 / at.texel_u_m[s]), 0, at.w[s] - 1)
         ay[a:b] = at.y0[s] + np.clip(v[a:b] * np.float32(1.0 / at.texel_v_m[s]), 0, at.h[s] - 1)
@@ -500,23 +601,23 @@ def render_image(
             if n_px:
                 defect_px[di] = n_px
     albedo *= remap_flat(at.image, ax, ay)
-    clock("stains_decor_spalls")
 
-    dark = _draw_cracks(
-        ctx, R, t, surf2d, set(group_surf.tolist()), mask_flat.reshape(H, W), defect_px
-    )
-    if dark is not None:
-        dk = dark.ravel()[pix]
-        nz_ = np.flatnonzero(dk)
-        albedo[nz_] *= (1.0 - np.float32(_CRACK_DARKNESS / 255.0) * dk[nz_])[:, None]
 
-    clock("cracks")
-    # ---- light
-    lt = ctx.lighting
-    rel0 = C - lt.map_origin_world
-    normals_w = np.array([scene.surfaces[s].normal_world for s in group_surf.tolist()])
+@dataclasses.dataclass(frozen=True)
+class _MapLookup:
+    """Looks the hit points up in the light maps (shadow depth, sky cover).
 
-    def map_coords(axes, texel, size, offset_m, sel=None) -> list[np.ndarray]:
+    ``R`` is the camera's cam_from_world rotation, ``rel0`` the camera centre relative to
+    the maps' origin (world, metres), ``normals_w`` the world normal of each hit group.
+    """
+
+    R: np.ndarray
+    geo: _HitGeometry
+    normals_w: np.ndarray
+    counts: np.ndarray
+    rel0: np.ndarray
+
+    def coords(self, axes, texel, size, offset_m, sel=None) -> list[np.ndarray]:
         """Texel coordinates (and depth along the rays) of hit points in a light map.
 
         The points are looked up ``offset_m`` out along their surface normal ("normal
@@ -524,51 +625,64 @@ def render_image(
         do not flicker between covered and open from one map texel to the next. Along a
         map axis the offset is a per-surface constant.
         """
-        xs, ys, zs = (xc, yc, z) if sel is None else (xc[sel], yc[sel], z[sel])
+        g = self.geo
+        xs, ys, zs = (g.xc, g.yc, g.z) if sel is None else (g.xc[sel], g.yc[sel], g.z[sel])
         out = []
         for k, ax_w in enumerate(axes):
-            ac = (R @ ax_w).astype(np.float32)
-            per_surface = np.repeat((offset_m * (normals_w @ ax_w)).astype(np.float32), counts)
+            ac = (self.R @ ax_w).astype(np.float32)
+            per_surface = np.repeat(
+                (offset_m * (self.normals_w @ ax_w)).astype(np.float32), self.counts
+            )
             if sel is not None:
                 per_surface = per_surface[sel]
-            val = xs * ac[0] + ys * ac[1] + zs * ac[2] + per_surface + np.float32(rel0 @ ax_w)
+            val = xs * ac[0] + ys * ac[1] + zs * ac[2] + per_surface + np.float32(self.rel0 @ ax_w)
             if k < 2:
                 val = val * np.float32(1.0 / texel) + np.float32(size / 2 - 0.5)
             out.append(val)
         return out
 
+
+def _sun_visibility(lt: Lighting, look: _MapLookup, ndl: np.ndarray) -> np.ndarray:
+    """Fraction (0, 0.5 or 1) of each hit point the sun reaches, from two taps of the
+    shadow map; 0 where the surface faces away from the sun."""
+    N = len(ndl)
     lit = np.zeros(N, dtype=np.float32)
     sunlit = ndl > 0
     n_sun = int(np.count_nonzero(sunlit))
-    if n_sun:
-        # mostly sunlit: skip the gathers and look every pixel up
-        need = None if n_sun > 0.6 * N else np.flatnonzero(sunlit)
-        size_s = lt.shadow_depth.shape[0]
-        sx, sy, sd = map_coords(
-            lt.shadow_axes, lt.shadow_texel_m, size_s, 1.5 * lt.shadow_texel_m, need
+    if not n_sun:
+        return lit
+    # mostly sunlit: skip the gathers and look every pixel up
+    need = None if n_sun > 0.6 * N else np.flatnonzero(sunlit)
+    size_s = lt.shadow_depth.shape[0]
+    sx, sy, sd = look.coords(
+        lt.shadow_axes, lt.shadow_texel_m, size_s, 1.5 * lt.shadow_texel_m, need
+    )
+    nd = ndl if need is None else ndl[need]
+    sd -= 0.03 + 2.0 * lt.shadow_texel_m * np.sqrt(np.clip(1 - nd * nd, 0, 1)) / np.maximum(nd, 0.2)
+    # two diagonal percentage-closer taps: soft enough at 4-5 cm texels
+    acc = np.zeros(len(sd), np.float32)
+    for o in (-0.5, 0.5):
+        occ = remap_flat(
+            lt.shadow_depth,
+            sx + np.float32(o),
+            sy + np.float32(o),
+            nearest=True,
+            border=cv2.BORDER_CONSTANT,
+            border_value=1e9,
         )
-        nd = ndl if need is None else ndl[need]
-        sd -= 0.03 + 2.0 * lt.shadow_texel_m * np.sqrt(np.clip(1 - nd * nd, 0, 1)) / np.maximum(
-            nd, 0.2
-        )
-        # two diagonal percentage-closer taps: soft enough at 4-5 cm texels
-        acc = np.zeros(len(sd), np.float32)
-        for o in (-0.5, 0.5):
-            occ = remap_flat(
-                lt.shadow_depth,
-                sx + np.float32(o),
-                sy + np.float32(o),
-                nearest=True,
-                border=cv2.BORDER_CONSTANT,
-                border_value=1e9,
-            )
-            acc += sd <= occ
-        if need is None:
-            lit = np.where(sunlit, np.float32(0.5) * acc, np.float32(0.0))
-        else:
-            lit[need] = 0.5 * acc
+        acc += sd <= occ
+    if need is None:
+        lit = np.where(sunlit, np.float32(0.5) * acc, np.float32(0.0))
+    else:
+        lit[need] = 0.5 * acc
+    return lit
+
+
+def _sky_openness(lt: Lighting, look: _MapLookup) -> np.ndarray:
+    """Ambient factor of each hit point: 1 in the open, down to 0.22 where the sky-cover
+    map says a surface above covers it (under the deck)."""
     size_c = lt.cover_height_m.shape[0]
-    cxm, cym, cd = map_coords(lt.cover_axes, lt.cover_texel_m, size_c, 1.5 * lt.cover_texel_m)
+    cxm, cym, cd = look.coords(lt.cover_axes, lt.cover_texel_m, size_c, 1.5 * lt.cover_texel_m)
     over_h = remap_flat(
         lt.cover_height_m, cxm, cym, nearest=True, border=cv2.BORDER_CONSTANT, border_value=-1e9
     )
@@ -576,15 +690,33 @@ def render_image(
     # cover rays travel along -z: the point is covered where it is lower than the first
     # surface seen from above
     covered = (np.float32(lt.map_origin_world[2] + 0.08) - cd) < over_h
-    ao = 1.0 - 0.78 * frac * covered
+    return 1.0 - 0.78 * frac * covered
+
+
+def _radiance(
+    ctx: RenderContext,
+    R: np.ndarray,
+    hits: _Hits,
+    geo: _HitGeometry,
+    albedo: np.ndarray,
+    mat_of_group: np.ndarray,
+) -> np.ndarray:
+    """Radiance ``(N, 3)`` of the hit pixels: sun through the shadow map, sky light reduced
+    by the sky-cover map, ground bounce, and the sky's reflection on water."""
+    lt = ctx.lighting
+    scene, counts, starts = ctx.scene, hits.counts, hits.starts
+    normals_w = np.array([scene.surfaces[s].normal_world for s in hits.group_surf.tolist()])
+    look = _MapLookup(R, geo, normals_w, counts, geo.C - lt.map_origin_world)
+    lit = _sun_visibility(lt, look, geo.ndl)
+    ao = _sky_openness(lt, look)
     sun_level = float(lt.sun_rgb.mean()) * max(math.sin(math.radians(lt.sun_elevation_deg)), 0.1)
     k_b = 0.3 * (sun_level + float(lt.sky_rgb.mean()))
     nz_g = normals_w[:, 2] if len(normals_w) else np.zeros(0)
     sky_f = np.repeat((0.5 + 0.5 * nz_g).astype(np.float32), counts) * ao
     bounce = np.repeat(((0.5 - 0.5 * nz_g) * k_b).astype(np.float32), counts) * (0.45 + 0.55 * ao)
-    direct = ndl * lit
+    direct = geo.ndl * lit
     bounce_rgb = (0.95, 0.97, 0.85)
-    light = np.empty((3, N), dtype=np.float32)  # per channel, contiguous (faster than (N, 3))
+    light = np.empty((3, hits.n), dtype=np.float32)  # per channel, contiguous (faster)
     for ch in range(3):
         np.multiply(direct, lt.sun_rgb[ch], out=light[ch])
         light[ch] += sky_f * lt.sky_rgb[ch]
@@ -598,17 +730,31 @@ def render_image(
             b = int(starts[gsel[-1]] + counts[gsel[-1]])
             # Schlick's Fresnel term; a creek reflects its banks as much as the sky, so
             # only part of it is sky light
-            fres = 0.02 + 0.98 * (1 - cos_inc[a:b]) ** 5
+            fres = 0.02 + 0.98 * (1 - geo.cos_inc[a:b]) ** 5
             refl = (MATERIALS["water"].specular * 0.3 + 0.5 * fres) * ao[a:b]
             radiance[a:b] += refl[:, None] * lt.sky_rgb * np.float32(0.8)
+    return radiance
 
-    clock("light")
-    sky = np.flatnonzero(surf_flat < 0)
+
+def _assemble_image(
+    ctx: RenderContext,
+    R: np.ndarray,
+    hits: _Hits,
+    geo: _HitGeometry,
+    radiance: np.ndarray,
+    sky: np.ndarray,
+) -> np.ndarray:
+    """The linear image ``(H, W, 3)`` float32: ``radiance`` at the hit pixels, a sky
+    gradient (horizon to zenith, by the ray's elevation) at the ``sky`` pixels."""
+    H, W = ctx.intr.height_px, ctx.intr.width_px
+    lt = ctx.lighting
+    rx, ry, rl = geo.rx, geo.ry, geo.rl
+    N = hits.n
     # assemble the image with one row gather (np.take is much faster than fancy indexing)
     rows = np.empty((N + len(sky), 3), dtype=np.float32)
     rows[:N] = radiance
     inv = np.empty(H * W, dtype=np.int64)
-    inv[pix] = np.arange(N)
+    inv[hits.pix] = np.arange(N)
     if len(sky):
         inv[sky] = np.arange(N, N + len(sky))
         # world z of the unit ray: (R^T d)_z = d . R[:, 2]
@@ -622,10 +768,17 @@ def render_image(
         else:
             zenith = np.array([0.8, 0.82, 0.86], dtype=np.float32)
         rows[N:] = (horizon + (zenith - horizon) * t_) * np.float32(1.4 + 0.6 * lt.cloud_cover)
-    img = np.take(rows, inv, axis=0).reshape(H, W, 3)
+    return np.take(rows, inv, axis=0).reshape(H, W, 3)
 
-    # ---- camera
-    step = max(1, N // 20000)
+
+def _camera_response(
+    ctx: RenderContext, shot: ShotOptions, img: np.ndarray, radiance: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Auto-exposure (on the median luminance of ``radiance``, with the shot's EV offset),
+    vignetting, blur, shot and read noise and the tone curve: the 8-bit image and the
+    exposure gain. ``img`` is modified."""
+    intr = ctx.intr
+    step = max(1, len(radiance) // 20000)
     lum = radiance[::step] @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
     med = float(np.median(lum)) if len(lum) else 0.2
     gain = float(np.clip(0.17 / max(med, 1e-4), 0.25, 16.0)) * 2.0**shot.ev_offset
@@ -652,20 +805,23 @@ def render_image(
         noise *= sigma[..., None]
         img += noise
     np.clip(img, 0, 4095, out=img)
-    rgb = _LUT[img.astype(np.uint16)]
-    clock("camera")
+    return _LUT[img.astype(np.uint16)], gain
 
+
+def _image_info(
+    scene: Scene, hits: _Hits, defect_px: dict[int, int], sky_fraction: float, gain: float
+) -> dict:
+    """The ``info`` dict of :func:`render_image` (pixel counts per defect and element)."""
     elem_px: dict[str, int] = {}
-    for s, c in zip(group_surf.tolist(), counts.tolist(), strict=True):
+    for s, c in zip(hits.group_surf.tolist(), hits.counts.tolist(), strict=True):
         eid = scene.element_of_surface(s).element_id
         elem_px[eid] = elem_px.get(eid, 0) + int(c)
-    info = {
+    return {
         "defect_pixels": {int(k_): int(v_) for k_, v_ in sorted(defect_px.items())},
         "element_pixels": dict(sorted(elem_px.items())),
-        "sky_fraction": float(len(sky) / (H * W)),
+        "sky_fraction": float(sky_fraction),
         "exposure_gain": gain,
     }
-    return rgb, mask_flat.reshape(H, W), info
 
 
 def _fmod(x: np.ndarray, p: float) -> np.ndarray:
