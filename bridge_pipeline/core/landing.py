@@ -37,6 +37,13 @@ from typing import Any, Literal
 
 from bridge_pipeline.core.atomic import TMP_MARK
 from bridge_pipeline.core.ids import InvalidIdError, validate_inspection_key
+from bridge_pipeline.core.layout import (
+    IMAGE_SUFFIXES,
+    UPLOAD_FLIGHT_FILE,
+    UPLOAD_GAUGES_FILE,
+    UPLOAD_GCPS_FILE,
+    UPLOAD_READY_FILE,
+)
 
 __all__ = [
     "FLIGHT_FILE",
@@ -57,9 +64,8 @@ __all__ = [
     "write_ready",
 ]
 
-READY_FILE = "_READY"
-FLIGHT_FILE = "flight.json"
-IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff"})
+READY_FILE = UPLOAD_READY_FILE
+FLIGHT_FILE = UPLOAD_FLIGHT_FILE
 _FLIGHT_KEYS = {"bridge_name", "epsg", "operator", "uav", "notes"}
 # Size caps for the small files an upload carries (bytes). A real flight.json is a few
 # hundred bytes; a manifest line is about 100 bytes, so 8 MB lists some 80,000 files.
@@ -70,8 +76,8 @@ MAX_SIDE_FILE_BYTES = 16 << 20
 # (module, function; the function takes a path and raises ValueError saying what is
 # wrong). Imported only when the file is present.
 SIDE_FILE_CHECKS: dict[str, tuple[str, str]] = {
-    "gcps.csv": ("bridge_pipeline.reconstruction.gcps", "read_gcps_csv"),
-    "crack_gauges.csv": ("bridge_pipeline.mapping.gauges", "read_crack_gauges"),
+    UPLOAD_GCPS_FILE: ("bridge_pipeline.reconstruction.gcps", "read_gcps_csv"),
+    UPLOAD_GAUGES_FILE: ("bridge_pipeline.mapping.gauges", "read_crack_gauges"),
 }
 _OPEN_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
 _DIR_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | getattr(os, "O_DIRECTORY", 0)

@@ -26,7 +26,13 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from bridge_pipeline.core.contracts import DEFECTS3D_COLUMNS
+from bridge_pipeline.core.contracts import (
+    DAMAGE_CUBE_COLUMNS,
+    DAMAGE_CUBE_SCHEMA,
+    DEFECTS3D_COLUMNS,
+    ELEMENT_CONDITION_COLUMNS,
+    ELEMENT_CONDITION_SCHEMA,
+)
 from bridge_pipeline.core.tables import require_columns
 
 __all__ = [
@@ -47,79 +53,6 @@ __all__ = [
 _F = "f8"
 _XYZ = ("x", "y", "z")
 
-DAMAGE_CUBE_SCHEMA: tuple[tuple[str, str], ...] = (
-    ("bridge_id", "str"),
-    ("inspection_date", "str"),
-    ("defect_uid", "str"),
-    ("defect_key", "str"),
-    ("status", "str"),
-    ("previous_inspection_date", "str"),
-    ("previous_defect_key", "str"),
-    ("general_comments", "str"),
-    ("area_in2", _F),
-    ("width_in", _F),
-    ("cracking", "bool"),
-    ("delamination", "bool"),
-    ("spalling", "bool"),
-    ("dim_length_m", _F),
-    ("dim_width_m", _F),
-    ("dim_depth_m", _F),
-    ("component", "str"),
-    ("element_id", "str"),
-    ("element_type", "str"),
-    ("aashto_element", "Int64"),
-    ("aashto_element_name", "str"),
-    ("aashto_defect", "i8"),
-    ("aashto_defect_name", "str"),
-    ("condition_state", "i8"),
-    ("condition_basis", "str"),
-    ("x_local_m", _F),
-    ("y_local_m", _F),
-    ("z_local_m", _F),
-    ("easting_m", _F),
-    ("northing_m", _F),
-    ("height_m", _F),
-    ("epsg", "i8"),
-    ("lat_deg", _F),
-    ("lon_deg", _F),
-    *((f"{a}_{c}", _F) for a in "uvw" for c in _XYZ),
-    ("length_m", _F),
-    ("max_width_mm", _F),
-    ("mean_width_mm", _F),
-    ("area_m2", _F),
-    ("quantity", _F),
-    ("quantity_unit", "str"),
-    ("length_change_m", _F),
-    ("max_width_change_mm", _F),
-    ("area_change_m2", _F),
-    ("original_image", "str"),
-    ("detected_image", "str"),
-    ("linked_report", "str"),
-    ("n_views", "i8"),
-    ("images", "list_str"),
-    ("polyline_crs_m", "list_list_f8"),
-)
-DAMAGE_CUBE_COLUMNS: tuple[str, ...] = tuple(c for c, _ in DAMAGE_CUBE_SCHEMA)
-
-ELEMENT_CONDITION_SCHEMA: tuple[tuple[str, str], ...] = (
-    ("bridge_id", "str"),
-    ("inspection_date", "str"),
-    ("element_id", "str"),
-    ("element_name", "str"),
-    ("element_type", "str"),
-    ("aashto_element", "Int64"),
-    ("aashto_defect", "Int64"),
-    ("parent_element", "Int64"),
-    ("total_quantity", _F),
-    ("unit", "str"),
-    ("cs1_quantity", _F),
-    ("cs2_quantity", _F),
-    ("cs3_quantity", _F),
-    ("cs4_quantity", _F),
-    ("defect_count", "i8"),
-    ("note", "str"),
-)
-ELEMENT_CONDITION_COLUMNS: tuple[str, ...] = tuple(c for c, _ in ELEMENT_CONDITION_SCHEMA)
 
 # What mapped_defects writes, less what this stage can do without.
 _DEFECTS3D_OPTIONAL = (

@@ -165,7 +165,9 @@ def _cmd_detect(args: argparse.Namespace) -> int:
                 write_bytes_atomic(args.out / f"{path.stem}_overlay.jpg", buf.tobytes())
         rows.extend(det.defects)
     if args.table:
-        write_defect_table(args.out / "defects.parquet", rows)
+        from bridge_pipeline.core.layout import DefectsLayout
+
+        write_defect_table(DefectsLayout(args.out).table, rows)  # the stage's table, by name
     done = len(paths) - len(failed)
     print(
         f"{done} masks written to {args.out} ({len(rows)} defects, "

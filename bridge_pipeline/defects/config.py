@@ -15,10 +15,10 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
+from bridge_pipeline.defects.blackhat import ReportParams
 from bridge_pipeline.defects.classifier import ClassifierParams
 from bridge_pipeline.defects.measure import MeasureParams
 from bridge_pipeline.defects.model import DEFAULT_MODEL_PATH, file_sha256
-from bridge_pipeline.defects.report import ReportParams
 from bridge_pipeline.defects.spall import SpallParams
 
 __all__ = ["CODE_VERSION", "DETECTORS", "DetectorConfig", "preset"]
@@ -37,7 +37,7 @@ class DetectorConfig:
     ----------
     detector : {"default", "report"}
         ``default``: the trained pixel classifier (:mod:`~bridge_pipeline.defects.classifier`);
-        ``report``: the section 4.1 morphological chain (:mod:`~bridge_pipeline.defects.report`).
+        ``report``: the section 4.1 morphological chain (:mod:`~bridge_pipeline.defects.blackhat`).
     model_path : str or None
         Crack model file of the default detector; None is the model shipped in the package.
     classifier, report, spall, measure

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from bridge_pipeline.defects.blackhat import detect_report
 from bridge_pipeline.defects.classifier import crack_mask, crack_probability
 from bridge_pipeline.defects.config import DetectorConfig
 from bridge_pipeline.defects.imageio import to_gray8
 from bridge_pipeline.defects.measure import measure_defects
 from bridge_pipeline.defects.model import CrackModel, load_model
-from bridge_pipeline.defects.report import detect_report
 from bridge_pipeline.defects.spall import detect_spalls
 
 __all__ = ["MIN_SIDE_PX", "Detection", "cached_model", "detect_defects"]

@@ -24,6 +24,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bridge_pipeline.core.contracts import DEFECT_COLUMNS
+
 __all__ = [
     "DEFECT_COLUMNS",
     "DEFECT_TYPES",
@@ -36,25 +38,6 @@ __all__ = [
 ]
 
 DEFECT_TYPES = ("crack", "spall", "other")
-# Column order of the defect table (see docs/defects.md for units).
-DEFECT_COLUMNS = (
-    "image",
-    "defect_id",
-    "type",
-    "score",
-    "area_px",
-    "length_px",
-    "max_width_px",
-    "mean_width_px",
-    "orientation_deg",
-    "bbox_x_px",
-    "bbox_y_px",
-    "bbox_w_px",
-    "bbox_h_px",
-    "centroid_x_px",
-    "centroid_y_px",
-    "contour_xy_px",
-)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,18 +1,16 @@
 """The defect stage: photos in, masks, overlays and one defect table out.
 
-``process_images(image_paths, out_dir, config)`` is what the Dagster asset
-``defect_masks`` calls. It builds ``out_dir`` as a whole, atomically (a run that dies
-leaves the previous complete result or nothing, never half a folder)::
+``process_images(image_paths, out, config)`` is what the Dagster asset ``defect_masks``
+calls. It builds the stage folder (:class:`~bridge_pipeline.core.layout.DefectsLayout`) as
+a whole, atomically (a run that dies leaves the previous complete result or nothing,
+never half a folder): a lossless mask per photo (0 background, 255 defect), an overlay
+per photo (each defect outlined: crack red, spall orange, other area defect magenta),
+the defect table (one row per connected defect, all photos; columns
+:data:`bridge_pipeline.core.contracts.DEFECT_COLUMNS`) and the returned summary.
 
-    out_dir/
-        masks/<name>.png       lossless mask per photo: 0 background, 255 defect
-        overlays/<name>.jpg    the photo with each defect outlined (crack red, spall
-                               orange, other area defect magenta)
-        defects.parquet        one row per connected defect, all photos
-                               (columns: measure.DEFECT_COLUMNS)
-        summary.json           the returned summary, for people and tools
-
-``<name>`` is the photo's file stem unless ``names`` gives other unique names.
+A photo's files and table rows are named by its file-safe name (the ``names`` given,
+normally :attr:`PhotoId.name <bridge_pipeline.core.layout.PhotoId.name>` of its path in
+the upload), or by its file stem when no names are given.
 """
 
 from __future__ import annotations
@@ -34,11 +32,13 @@ import pyarrow.parquet as pq
 
 from bridge_pipeline.core import workers as core_workers
 from bridge_pipeline.core.atomic import atomic_dir, atomic_file
+from bridge_pipeline.core.contracts import DEFECT_COLUMNS
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.core.layout import DefectsLayout, PhotoId
 from bridge_pipeline.defects.config import CODE_VERSION, DetectorConfig
 from bridge_pipeline.defects.detect import Detection, cached_model, detect_defects
 from bridge_pipeline.defects.imageio import read_image, to_bgr8
-from bridge_pipeline.defects.measure import DEFECT_COLUMNS, DEFECT_TYPES
+from bridge_pipeline.defects.measure import DEFECT_TYPES
 from bridge_pipeline.defects.model import file_sha256
 
 __all__ = [
@@ -166,8 +166,9 @@ def write_defect_table(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path
 
 def mask_name(image: str) -> str:
     """A photo's name for its mask, overlay and table rows: its path in the upload without
-    the suffix, sub-folders joined with ``__`` (``a/DJI_0001.JPG`` -> ``a__DJI_0001``)."""
-    return Path(image).with_suffix("").as_posix().replace("/", "__")
+    the suffix, sub-folders joined with ``__`` (``a/DJI_0001.JPG`` -> ``a__DJI_0001``):
+    :attr:`PhotoId.name <bridge_pipeline.core.layout.PhotoId.name>`."""
+    return PhotoId(image).name
 
 
 def _output_names(paths: Sequence[Path], names: Sequence[str] | None) -> list[str]:
@@ -202,13 +203,14 @@ def _detect_one(
     """Detect in one photo and write its mask (and overlay); return its table rows."""
     image = read_image(path)
     det = detect_defects(image, config, name=name, model=model)
-    _write_png_0_255(Path(tmp) / "masks" / f"{name}.png", det.mask)  # (0 / 255 already)
+    out = DefectsLayout(Path(tmp))
+    _write_png_0_255(out.mask(name), det.mask)  # (0 / 255 already)
     if write_overlays:
         bgr = to_bgr8(image)
         # The photo was read here and is not used again: draw on it (or on to_bgr8's
         # conversion of it) instead of on a copy.
         overlay = _draw_overlay(bgr if bgr.flags.writeable else bgr.copy(), det)
-        _write_jpeg(Path(tmp) / "overlays" / f"{name}.jpg", overlay)
+        _write_jpeg(out.overlay(name), overlay)
     return name, det.defects, int(np.count_nonzero(det.mask))
 
 
@@ -218,7 +220,7 @@ def _detect_one_job(job: tuple) -> tuple[str, list[dict[str, Any]], int]:
 
 def process_images(
     image_paths: Sequence[str | Path],
-    out_dir: str | Path,
+    out_dir: DefectsLayout | str | Path,
     config: DetectorConfig | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     *,
@@ -232,7 +234,7 @@ def process_images(
     ----------
     image_paths : sequence of path-like
         Photos (JPEG, PNG, TIFF; 8/16-bit, grayscale, colour or RGBA).
-    out_dir : path-like
+    out_dir : DefectsLayout or path-like
         The stage's folder; replaced as a whole when the run succeeds (see module doc).
     config : DetectorConfig, optional
     progress : callable(done, total, image_name), optional
@@ -241,7 +243,7 @@ def process_images(
         Output names (mask/overlay file stems and the ``image`` column); default the
         file stems, which must then be unique.
     write_overlays : bool
-        Also write ``overlays/<name>.jpg``.
+        Also write each photo's overlay.
     workers : int, optional
         Photos processed at the same time, each in its own process (one OpenCV thread
         each). Default: the CPU count, at most 4 and at most the number of photos; 1 runs
@@ -271,11 +273,12 @@ def process_images(
     rows: list[dict[str, Any]] = []
     with_defects = 0
     defect_px = 0
-    out_dir = Path(out_dir)
+    out_dir = DefectsLayout.of(out_dir).dir
     with atomic_dir(out_dir) as tmp:
-        (tmp / "masks").mkdir()
+        tmp_out = DefectsLayout(tmp)
+        tmp_out.masks_dir.mkdir()
         if write_overlays:
-            (tmp / "overlays").mkdir()
+            tmp_out.overlays_dir.mkdir()
         jobs = [
             (str(path), name, str(tmp), write_overlays, config)
             for path, name in zip(paths, out_names, strict=True)
@@ -302,7 +305,7 @@ def process_images(
         finally:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
-        write_defect_table(tmp / "defects.parquet", rows)
+        write_defect_table(tmp_out.table, rows)
         by_type = {t: 0 for t in DEFECT_TYPES}
         for r in rows:
             by_type[r["type"]] += 1
@@ -321,7 +324,7 @@ def process_images(
         # the file sits in the stage folder: no path of its own (the store may move, and
         # out_dir may be a temporary folder that is renamed when the stage completes)
         on_disk = {k: v for k, v in summary.to_dict().items() if k != "out_dir"}
-        (tmp / "summary.json").write_text(json.dumps(on_disk, indent=2) + "\n")
+        tmp_out.summary.write_text(json.dumps(on_disk, indent=2) + "\n")
     log.info(
         "defects: %d photos, %d defects (%s) in %.1f s",
         summary.images_processed,

@@ -9,13 +9,43 @@ no values for *j* or *k*; the defaults here are stated in ``docs/dense.md``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from typing import Literal
 
 from bridge_pipeline.core.config import HashedConfig
 
-__all__ = ["DENSE_PRESETS", "DenseConfig"]
+__all__ = [
+    "CLOUD_CODE_VERSION",
+    "CLOUD_FIELDS",
+    "DENSE_CODE_VERSION",
+    "DENSE_PRESETS",
+    "DenseConfig",
+]
 
 Method = Literal["auto", "cpu", "cuda"]
+
+# Bumped when a change of code changes what the stage writes: the dense stereo and fusion
+# (dense_reconstruction), and the cleaning, georeferencing and previews of the cloud
+# (georeferenced_cloud). Each goes into its own asset's code version.
+DENSE_CODE_VERSION = "dense-3"
+CLOUD_CODE_VERSION = "cloud-3"
+
+# The settings only georeferenced_cloud reads (cleaning and previews): a change of one of
+# them re-runs the cloud and what follows, never dense stereo.
+CLOUD_FIELDS = (
+    "density_radius_m",
+    "density_min_points",
+    "distance_max_m",
+    "distance_factor",
+    "statistical_neighbours",
+    "statistical_std_ratio",
+    "ground_filter",
+    "ground_band_m",
+    "ground_min_fraction",
+    "ground_min_clearance_m",
+    "render_size_px",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,6 +292,24 @@ class DenseConfig(HashedConfig):
             value = getattr(self, field)
             if value is not None and not value > 0:
                 raise ValueError(f"{field} must be > 0 or None, got {value!r}")
+
+    def _part_hash(self, cloud: bool) -> str:
+        d = self.to_dict()
+        part = {k: v for k, v in d.items() if (k in CLOUD_FIELDS) == cloud and k != "name"}
+        blob = json.dumps(part, sort_keys=True).encode("utf-8")
+        return hashlib.sha256(blob).hexdigest()[: self.HASH_DIGITS]
+
+    @property
+    def stereo_hash(self) -> str:
+        """Hash of the settings dense stereo and fusion read (all but :data:`CLOUD_FIELDS`
+        and the preset's name)."""
+        return self._part_hash(cloud=False)
+
+    @property
+    def cloud_hash(self) -> str:
+        """Hash of the settings the cloud's cleaning and previews read
+        (:data:`CLOUD_FIELDS`)."""
+        return self._part_hash(cloud=True)
 
 
 DENSE_PRESETS: dict[str, DenseConfig] = {

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge_pipeline.core.contracts import DAMAGE_CUBE_COLUMNS
 from bridge_pipeline.core.tables import require_columns
 from bridge_pipeline.core.units import FT_PER_M, IN_PER_M, M_PER_FT
 
@@ -44,56 +45,9 @@ __all__ = [
 CUBE_POSITION_COLUMNS = ("x_local_m", "y_local_m", "z_local_m")
 CUBE_AXIS_COLUMNS = ("u_x", "u_y", "u_z", "v_x", "v_y", "v_z", "w_x", "w_y", "w_z")
 
-# damage_cubes.parquet, in the contract's order.
-CUBE_COLUMNS = (
-    "bridge_id",
-    "inspection_date",
-    "defect_uid",
-    "defect_key",
-    "status",
-    "previous_inspection_date",
-    "previous_defect_key",
-    "general_comments",
-    "area_in2",
-    "width_in",
-    "cracking",
-    "delamination",
-    "spalling",
-    "dim_length_m",
-    "dim_width_m",
-    "dim_depth_m",
-    "component",
-    "element_id",
-    "element_type",
-    "aashto_element",
-    "aashto_element_name",
-    "aashto_defect",
-    "aashto_defect_name",
-    "condition_state",
-    "condition_basis",
-    *CUBE_POSITION_COLUMNS,
-    "easting_m",
-    "northing_m",
-    "height_m",
-    "epsg",
-    "lat_deg",
-    "lon_deg",
-    *CUBE_AXIS_COLUMNS,
-    "length_m",
-    "max_width_mm",
-    "mean_width_mm",
-    "area_m2",
-    "quantity",
-    "quantity_unit",
-    "length_change_m",
-    "max_width_change_mm",
-    "area_change_m2",
-    "original_image",
-    "detected_image",
-    "linked_report",
-    "n_views",
-    "images",
-)
+# damage_cubes.parquet's columns the exports read: the contract's, less the CRS polyline
+# (the exports draw the cube, not the polyline)
+CUBE_COLUMNS = tuple(c for c in DAMAGE_CUBE_COLUMNS if c != "polyline_crs_m")
 
 _UUID_NAMESPACE = uuid.UUID("5b0a3c1e-7d2f-4c8e-9a61-2f0b8e6d4c11")
 

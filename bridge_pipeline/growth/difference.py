@@ -18,11 +18,11 @@ import dataclasses
 import cv2
 import numpy as np
 
+from bridge_pipeline.defects.blackhat import ReportParams, report_blackhat
 from bridge_pipeline.defects.classifier import crack_probability
 from bridge_pipeline.defects.config import DetectorConfig
 from bridge_pipeline.defects.detect import cached_model
 from bridge_pipeline.defects.measure import skeleton_length, skeletonize
-from bridge_pipeline.defects.report import ReportParams, report_blackhat
 from bridge_pipeline.growth.config import GrowthConfig
 
 __all__ = [
@@ -98,7 +98,7 @@ def blackhat_response(gray: np.ndarray, params: ReportParams | None = None) -> n
 
     Contrast and brightness correction, non-local-means denoising, the Eq. 6 kernel, the
     maximum of the black-hat transforms, stretched to the full range as in
-    :func:`~bridge_pipeline.defects.report.detect_report`.
+    :func:`~bridge_pipeline.defects.blackhat.detect_report`.
 
     Returns
     -------

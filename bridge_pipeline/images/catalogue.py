@@ -31,22 +31,22 @@ import pandas as pd
 from PIL import Image, ImageOps
 
 from bridge_pipeline.core.landing import (
-    FLIGHT_FILE,
     UnsafeFileError,
     Upload,
     is_image_name,
     open_upload_file,
     sha256_file,
 )
+from bridge_pipeline.core.layout import UPLOAD_FLIGHT_FILE, ImagesLayout, PhotoId
 from bridge_pipeline.images.exif import ImageReadError, read_image_info
 
 __all__ = ["CatalogueResult", "IngestError", "build_catalogue", "ingest_upload"]
 
 log = logging.getLogger(__name__)
 
-CATALOGUE_FILE = "catalogue.parquet"
-EXCLUDED_FILE = "excluded.parquet"
-CONTACT_SHEET = "contact_sheet.jpg"
+# Version of what ingest writes; part of the flight_images asset's code version and of
+# its data version (a change re-ingests and marks everything downstream stale).
+CODE_VERSION = "1"
 EXCLUDED_COLUMNS = ["file", "sha256", "bytes", "reason", "detail"]
 # Reasons a file is left out, with what the operator can do about it.
 EXCLUSION_REASONS = {
@@ -54,6 +54,8 @@ EXCLUSION_REASONS = {
     "truncated": "the file is cut short (partial transfer); upload it again",
     "not_an_image": "not a JPEG, PNG or TIFF image; remove it from the upload",
     "duplicate": "same content as another image of this upload",
+    "same_name": "another image of this upload has the same path but for its suffix "
+    "(a.jpg, a.png): their masks would share a name; rename one and upload it again",
     "different_camera": "taken with another camera than the rest of the flight",
     "too_large": "more pixels than one image may have ($BRIDGE_PIPELINE_MAX_IMAGE_MP); "
     "check the file",
@@ -98,7 +100,8 @@ def build_catalogue(
         {"file": rel, "sha256": None, "bytes": None, "reason": "unreadable", "detail": why}
         for rel, why in unreadable.items()
     ]
-    seen: dict[str, str] = {}
+    seen: dict[str, str] = {}  # content hash -> photo
+    names: dict[str, str] = {}  # file-safe photo name -> photo
     todo = sorted(f for f in image_files if f not in unreadable)
     for i, rel in enumerate(todo):
         path = upload_dir / rel
@@ -133,7 +136,13 @@ def build_catalogue(
             detail = f"cannot decode image ({type(exc).__name__}: {str(exc)[:200]})"
             excluded.append({**base, "reason": "unreadable", "detail": detail})
             continue
+        name = PhotoId(rel).name
+        if name in names:
+            detail = f"same name as {names[name]} but for the suffix"
+            excluded.append({**base, "reason": "same_name", "detail": detail})
+            continue
         seen[digest] = rel
+        names[name] = rel
         rows.append({**base, **info.as_row()})
 
     cameras = collections.Counter(
@@ -246,7 +255,7 @@ def contact_sheet(
 
 def ingest_upload(
     upload: Upload,
-    out_dir: Path,
+    out_dir: ImagesLayout | Path,
     *,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> CatalogueResult:
@@ -259,18 +268,18 @@ def ingest_upload(
     """
     if upload.state != "ready":
         raise IngestError(f"upload {upload.path} is {upload.state}: {upload.reason}")
-    out_dir = Path(out_dir)
+    out = ImagesLayout.of(out_dir)
     images = [f for f in upload.files if is_image_name(f)]
     # Copy first, then read only the copies: what is catalogued is what is stored.
     hashes: dict[str, str] = {}
     unreadable: dict[str, str] = {}
     for rel in images:
         try:
-            hashes[rel] = _copy_verified(upload, rel, out_dir / "images" / rel)
+            hashes[rel] = _copy_verified(upload, rel, out.image(rel))
         except OSError as exc:
             unreadable[rel] = f"cannot read file: {exc.strerror or exc}"
     result = build_catalogue(
-        out_dir / "images", images, hashes, progress=progress, unreadable=unreadable
+        out.images_dir, images, hashes, progress=progress, unreadable=unreadable
     )
     if result.n_images == 0:
         reasons = "; ".join(f"{r.file}: {r.detail}" for r in result.excluded.head(10).itertuples())
@@ -281,16 +290,16 @@ def ingest_upload(
     for rel in result.excluded["file"]:
         if rel in unreadable:
             continue  # nothing could be read to keep
-        dst = out_dir / "excluded" / rel
+        dst = out.excluded_dir / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(out_dir / "images" / rel, dst)
+        os.replace(out.image(rel), dst)
     for rel in upload.files:  # flight.json, gcps.csv and any other side files
         if not is_image_name(rel):
-            _copy_verified(upload, rel, out_dir / rel)
-    result.catalogue.to_parquet(out_dir / CATALOGUE_FILE, index=False)
-    result.excluded.to_parquet(out_dir / EXCLUDED_FILE, index=False)
-    contact_sheet([out_dir / "images" / f for f in result.catalogue["file"]]).save(
-        out_dir / CONTACT_SHEET, quality=85
+            _copy_verified(upload, rel, out.dir / rel)
+    result.catalogue.to_parquet(out.catalogue, index=False)
+    result.excluded.to_parquet(out.excluded, index=False)
+    contact_sheet([out.image(f) for f in result.catalogue["file"]]).save(
+        out.contact_sheet, quality=85
     )
     summary = {
         "bridge": upload.bridge,
@@ -302,9 +311,9 @@ def ingest_upload(
         "excluded": len(result.excluded),
         "gps_coverage": result.gps_coverage,
         "camera": {"make": result.camera[0], "model": result.camera[1]},
-        "has_flight_json": FLIGHT_FILE in upload.files,
+        "has_flight_json": UPLOAD_FLIGHT_FILE in upload.files,
     }
-    (out_dir / "upload.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    out.summary.write_text(json.dumps(summary, indent=2), encoding="utf-8")
     log.info(
         "%s/%s: %d images catalogued, %d left out, GPS on %.0f %%",
         upload.bridge,

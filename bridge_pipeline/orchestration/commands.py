@@ -16,7 +16,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from bridge_pipeline.core.landing import default_landing_root, inspect_upload
-from bridge_pipeline.core.store import LocalArtifactStore, default_store_root
+from bridge_pipeline.core.layout import InspectionLayout
+from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore, default_store_root
 
 log = logging.getLogger(__name__)
 
@@ -212,18 +213,6 @@ def _cmd_process(args: argparse.Namespace) -> int:
 
 SAMPLE_BRIDGE = "SAMPLE-001"
 
-# What an inspector opens first, per inspection (printed by `demo` when present).
-_DELIVERABLES = (
-    ("inspection summary", "inspection_report/index.html"),
-    ("3-D viewer (offline)", "inspection_report/viewer.html"),
-    ("damage cubes", "damage_cubes/damage_cubes.csv"),
-    ("element condition record", "damage_cubes/element_conditions.csv"),
-    ("IFC 4.3 model", "ifc_export/*.ifc"),
-    ("Revit / Dynamo CSV", "revit_csv/*.csv"),
-    ("GeoPackage", "gis_layers/*.gpkg"),
-    ("point cloud (LAS, CRS)", "georeferenced_cloud/cloud.las"),
-)
-
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from bridge_pipeline.core.landing import default_landing_root
@@ -241,10 +230,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(f"{summary['inspection']}: {state} in {summary['seconds']} s")
     print("\nresults:")
     for up in sorted(uploads):
-        folder = store / up.parent.name / up.name
-        print(f"  {folder}")
-        for label, pattern in _DELIVERABLES:
-            for path in sorted(folder.glob(pattern))[:1]:
+        lay = InspectionLayout(LocalArtifactStore(store), InspectionKey(up.parent.name, up.name))
+        print(f"  {lay.dir}")
+        for label, path in lay.deliverables():
+            if path.is_file():
                 print(f"    {label:<26} {path}")
     print(f"Dagster instance: {os.environ.get('DAGSTER_HOME')}  (browse it with `make ui`)")
     return 0 if ok else 1

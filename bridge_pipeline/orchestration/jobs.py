@@ -4,8 +4,19 @@ from __future__ import annotations
 
 from dagster import AssetKey, AssetSelection, define_asset_job
 
+from bridge_pipeline.core.layout import ElementsLayout, InspectionLayout
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
+from bridge_pipeline.orchestration.previous import previous_inspection_deps
 from bridge_pipeline.orchestration.staleness import InputCheck
+
+__all__ = [
+    "HEAVY_TAG",
+    "input_checks",
+    "inspection_job",
+    "inspection_targets",
+    "previous_inspection_deps",
+    "run_tags_for",
+]
 
 # Assets tagged with it (sparse and dense reconstruction) are CPU- and memory-heavy. Asset
 # tags do not reach runs, and the run queue's tag_concurrency_limits (dagster.yaml) read
@@ -18,8 +29,7 @@ inspection_job = define_asset_job(
     # partitioned by bridge x inspection date, inferred from the assets
     # run monitoring fails a run still going after a day (its worker died unnoticed)
     tags={"dagster/max_runtime": str(24 * 3600), HEAVY_TAG: "cpu"},
-    description="Every stage for one inspection (bridge x date), from the upload to the "
-    "exports.",
+    description="Every stage for one inspection (bridge x date), from the upload to the exports.",
 )
 
 
@@ -28,36 +38,17 @@ def inspection_targets(asset_graph) -> set[AssetKey]:
     return set(asset_graph.materializable_asset_keys)
 
 
-# What each asset reads of the previous inspection of the same bridge (outside Dagster's
-# dependency graph; the stale scan checks it): see the assets' modules.
-PREVIOUS_INSPECTION_DEPS: dict[str, tuple[str, ...]] = {
-    "growth_diffs": ("flight_images", "sparse_reconstruction", "defect_masks"),
-    "sparse_reconstruction": ("sparse_reconstruction",),
-    "damage_cubes": ("damage_cubes",),
-    "inspection_report": ("damage_cubes",),
-    "element_labels": ("element_labels",),
-}
-
-
-def previous_inspection_deps() -> dict[AssetKey, tuple[AssetKey, ...]]:
-    return {
-        AssetKey(k): tuple(AssetKey(d) for d in deps)
-        for k, deps in PREVIOUS_INSPECTION_DEPS.items()
-    }
-
-
 def input_checks(store: LocalArtifactStore) -> dict[AssetKey, InputCheck]:
     """Per asset, the check of an input that is a file a person edits, not an asset
     (:func:`~bridge_pipeline.orchestration.staleness.scan_stale`): a bridge's
     ``elements.yaml`` for ``element_labels``."""
     from bridge_pipeline.elements import recipe_change
-    from bridge_pipeline.orchestration.assets.element_labels import RECIPE_FILE
-    from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS
 
     def recipe(key: InspectionKey) -> str | None:
-        return recipe_change(store.stage_dir(key, ELEMENTS), store.root / key.bridge / RECIPE_FILE)
+        lay = InspectionLayout(store, key)
+        return recipe_change(lay.elements.dir, lay.recipe)
 
-    return {AssetKey(ELEMENTS): recipe}
+    return {AssetKey(ElementsLayout.stage): recipe}
 
 
 def run_tags_for(asset_graph, keys) -> dict[str, str]:

@@ -7,6 +7,7 @@ from pathlib import Path
 from dagster import ConfigurableResource
 
 from bridge_pipeline.core.landing import default_landing_root
+from bridge_pipeline.core.layout import InspectionLayout
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore, default_store_root
 
 __all__ = ["LandingZone", "StoreResource", "default_resources"]
@@ -31,6 +32,10 @@ class StoreResource(ConfigurableResource):
 
     def get(self) -> LocalArtifactStore:
         return LocalArtifactStore(Path(self.root))
+
+    def layout(self, key: InspectionKey) -> InspectionLayout:
+        """Every artefact of the inspection ``key`` in this store."""
+        return InspectionLayout(self.get(), key)
 
 
 def default_resources() -> dict[str, ConfigurableResource]:

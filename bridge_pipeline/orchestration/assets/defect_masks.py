@@ -6,20 +6,20 @@ the shipped model's bytes), so a retrained model or changed defaults mark this s
 what follows stale, nothing upstream.
 """
 
-import pandas as pd
 from dagster import AssetExecutionContext, Config, MaterializeResult, MetadataValue, asset
 from pydantic import Field
 
+from bridge_pipeline.core.contracts import CATALOGUE, DEFECTS
+from bridge_pipeline.core.layout import DefectsLayout, PhotoId
 from bridge_pipeline.defects.config import DETECTORS, DetectorConfig, preset
-from bridge_pipeline.defects.stage import mask_name, process_images
-from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
+from bridge_pipeline.defects.stage import process_images
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 
-STAGE = "defect_masks"
+STAGE = DefectsLayout.stage
 
 
 class DefectMasksConfig(Config):
@@ -35,11 +35,6 @@ class DefectMasksConfig(Config):
         return cfg
 
 
-def output_names(files: list[str]) -> list[str]:
-    """Unique mask names from catalogue paths (sub-folders joined with ``__``)."""
-    return [mask_name(f) for f in files]
-
-
 @asset(
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("defect_masks"),
@@ -53,31 +48,29 @@ def output_names(files: list[str]) -> list[str]:
 def defect_masks(
     context: AssetExecutionContext, config: DefectMasksConfig, store: StoreResource
 ) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
-    images = st.stage_dir(key, IMAGES_STAGE)
-    files = list(pd.read_parquet(images / "catalogue.parquet")["file"])
+    lay = store.layout(inspection_key(context))
+    photos = [PhotoId(f) for f in CATALOGUE.read(lay.images.catalogue)["file"]]
     detector = config.build()
 
     def progress(done: int, total: int, name: str) -> None:
         if done % 10 == 0 or done == total:
             context.log.info(f"defects: {done}/{total} photos ({name})")
 
-    with st.write_stage(key, STAGE) as out:
+    with lay.writing(DefectsLayout) as out:
         summary = process_images(
-            [images / "images" / f for f in files],
+            [lay.images.image(p) for p in photos],
             out,
             detector,
             progress,
-            names=output_names(files),
+            names=[p.name for p in photos],
         )
-    folder = st.stage_dir(key, STAGE)
-    table = pd.read_parquet(folder / "defects.parquet")
-    sample = next(iter(sorted((folder / "overlays").glob("*.jpg"))), None)
+    done = lay.defects
+    table = DEFECTS.read(done.table)
+    sample = next(iter(sorted(done.overlays_dir.glob("*.jpg"))), None)
     if not table.empty:
-        busiest = table["image"].value_counts().idxmax()
-        if (folder / "overlays" / f"{busiest}.jpg").is_file():
-            sample = folder / "overlays" / f"{busiest}.jpg"
+        busiest = done.overlay(str(table["image"].value_counts().idxmax()))
+        if busiest.is_file():
+            sample = busiest
     return MaterializeResult(
         metadata={
             "images": summary.images_processed,
@@ -87,7 +80,12 @@ def defect_masks(
             "detector": f"{summary.detector} ({summary.config_hash[:8]})",
             "model_sha256": summary.model_sha256 or "",
             "seconds": round(summary.seconds, 1),
-            "table": MetadataValue.path(str(folder / "defects.parquet")),
+            "table": MetadataValue.path(str(done.table)),
             **({"overlay": image_md(sample, title=sample.stem)} if sample else {}),
         }
     )
+
+
+def output_names(files: list[str]) -> list[str]:
+    """Unique mask names from catalogue paths (transitional; use ``PhotoId(f).name``)."""
+    return [PhotoId(f).name for f in files]

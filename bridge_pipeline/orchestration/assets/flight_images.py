@@ -10,15 +10,17 @@ from dagster import (
 )
 
 from bridge_pipeline.core.landing import inspect_upload
+from bridge_pipeline.core.layout import ImagesLayout
 from bridge_pipeline.images import IngestError, ingest_upload
+from bridge_pipeline.images.catalogue import CODE_VERSION as INGEST_CODE_VERSION
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.staleness import ingest_data_version
 
-STAGE = "flight_images"
-CODE_VERSION = "1"
+STAGE = ImagesLayout.stage
+CODE_VERSION = INGEST_CODE_VERSION
 
 
 @asset(
@@ -34,6 +36,7 @@ def flight_images(
     context: AssetExecutionContext, landing: LandingZone, store: StoreResource
 ) -> MaterializeResult:
     key = inspection_key(context)
+    lay = store.layout(key)
     upload = inspect_upload(landing.upload_dir(key))
     if upload.state != "ready":
         raise Failure(
@@ -45,11 +48,11 @@ def flight_images(
             context.log.info(f"reading image {i + 1}/{n}: {name}")
 
     try:
-        with store.get().write_stage(key, STAGE) as out:
+        with lay.writing(ImagesLayout) as out:
             result = ingest_upload(upload, out, progress=progress)
     except IngestError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
-    folder = store.get().stage_dir(key, STAGE)
+    done = lay.images
     cat = result.catalogue
     return MaterializeResult(
         data_version=DataVersion(ingest_data_version(upload.content_hash, CODE_VERSION)),
@@ -63,8 +66,8 @@ def flight_images(
             "camera": f"{result.camera[0] or '?'} {result.camera[1] or '?'}",
             "resolution_px": f"{int(cat['width'].median())}x{int(cat['height'].median())}",
             "content_hash": upload.content_hash,
-            "folder": MetadataValue.path(str(folder)),
-            "catalogue": MetadataValue.path(str(folder / "catalogue.parquet")),
-            "contact_sheet": image_md(folder / "contact_sheet.jpg", title="contact sheet"),
+            "folder": MetadataValue.path(str(done.dir)),
+            "catalogue": MetadataValue.path(str(done.catalogue)),
+            "contact_sheet": image_md(done.contact_sheet, title="contact sheet"),
         },
     )

@@ -1,4 +1,5 @@
-"""The report's crack detector (section 4.1), implemented as written.
+"""The research report's black-hat + Canny crack detector (section 4.1), implemented as
+written (``detector="report"``).
 
 Chain: grayscale; contrast up and brightness down; OpenCV non-local-means denoising
 (Eq. 5); convolution with the 4x4 kernel of Eq. 6; black-hat transform (Eq. 7-9) with a
