@@ -100,6 +100,23 @@ def test_catalogue_excludes_with_reasons_and_keeps_no_exif_images(tmp_path):
     assert res.gps_coverage == pytest.approx(3 / 5)
 
 
+def test_photos_whose_names_differ_only_in_the_suffix_keep_one_mask_each(tmp_path):
+    """``a.jpg`` and ``a.png`` would write the same mask: the second is left out and
+    kept, with the reason; photos of the same name in different folders are both kept."""
+    up = make_upload(tmp_path, n_images=1)
+    write_jpeg(up / "DJI_0000.jpeg", seed=3)
+    (up / "a").mkdir()
+    (up / "b").mkdir()
+    write_jpeg(up / "a" / "DJI_0009.JPG", seed=4)
+    write_jpeg(up / "b" / "DJI_0009.JPG", seed=5)
+    write_ready(up)
+    res = build_catalogue(up, list(inspect_upload(up).images))
+    reasons = dict(zip(res.excluded["file"], res.excluded["reason"], strict=True))
+    assert reasons == {"DJI_0000.jpeg": "same_name"}
+    assert "DJI_0000.JPG" in res.excluded["detail"].iloc[0]
+    assert set(res.catalogue["file"]) == {"DJI_0000.JPG", "a/DJI_0009.JPG", "b/DJI_0009.JPG"}
+
+
 def test_ingest_writes_tables_and_refuses_empty(tmp_path):
     up = make_upload(tmp_path / "landing", n_images=2)
     out = tmp_path / "out"
