@@ -157,16 +157,16 @@ def test_a_file_swapped_for_a_link_after_acceptance_stops_the_ingest(tmp_path):
 def test_an_unreadable_image_is_left_out_not_fatal(tmp_path, monkeypatch):
     up = make_upload(tmp_path / "landing", n_images=3)
     upload = inspect_upload(up)
-    from bridge_pipeline.images import catalogue
+    from bridge_pipeline.images import stage
 
-    real = catalogue._copy_verified
+    real = stage.copy_verified
 
     def denied(upload, rel, dst):
         if rel == "DJI_0002.JPG":
             raise PermissionError(errno.EACCES, "Permission denied")
         return real(upload, rel, dst)
 
-    monkeypatch.setattr(catalogue, "_copy_verified", denied)
+    monkeypatch.setattr(stage, "copy_verified", denied)
     result = ingest_upload(upload, tmp_path / "out")
     assert len(result.catalogue) == 2
     (row,) = result.excluded.itertuples()
