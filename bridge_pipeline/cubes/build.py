@@ -707,6 +707,141 @@ def _summary(
     }
 
 
+def _cube_rows(
+    defects: list[_Defect],
+    by_id: Mapping[str, ElementInfo],
+    origin: np.ndarray | None,
+    epsg: int,
+    config: CubesConfig,
+    image_suffix: Mapping[str, str],
+    *,
+    bridge_id: str,
+    inspection_date: str,
+) -> tuple[list[dict[str, Any]], list[Track]]:
+    """A damage-cube row (without the tracking columns, with WGS 84 lon/lat in degrees)
+    and a track (CRS frame, metres) per defect."""
+    rows: list[dict[str, Any]] = []
+    tracks: list[Track] = []
+    for d in defects:
+        info = by_id.get(d.element_id) if d.element_id else None
+        row, track = _cube(d, info, origin, epsg, config, image_suffix)
+        rows.append(
+            {"bridge_id": bridge_id, "inspection_date": inspection_date, "defect_key": d.key, **row}
+        )
+        tracks.append(track)
+    if rows:
+        lon, lat = _lonlat(np.array([t.centre for t in tracks]), epsg)
+        for row, lo, la in zip(rows, lon, lat, strict=True):
+            row["lon_deg"], row["lat_deg"] = float(lo), float(la)
+    return rows, tracks
+
+
+def _match_previous(
+    previous: PreviousCubes | None,
+    defects: list[_Defect],
+    tracks: list[Track],
+    origin: np.ndarray | None,
+    epsg: int,
+    config: CubesConfig,
+    *,
+    bridge_id: str,
+    inspection_date: str,
+) -> tuple[pd.DataFrame, int, list[tuple[int, int, float]]]:
+    """The previous inspection's damage cubes (empty without one), the bridge's highest
+    defect number so far, and the matches ``(current, previous, cost)`` of the tracks."""
+    pdf = pd.DataFrame()
+    high = 0
+    matches: list[tuple[int, int, float]] = []
+    if previous is not None:
+        high = _check_previous(previous, bridge_id, inspection_date)
+        pdf = previous.damage_cubes.reset_index(drop=True)
+        if len(pdf) and defects:
+            if origin is None:
+                raise ValueError(
+                    "the current defects have no CRS coordinates (no georeference, and "
+                    "defects3d has no 'easting_m'/'epsg' values), so they cannot be matched "
+                    "to the previous inspection's; georeference the inspection or pass "
+                    "previous=None to start a new baseline"
+                )
+            prev_tracks, pdf = _previous_tracks(previous, epsg)
+            matches = match_tracks(tracks, prev_tracks, config)
+    return pdf, high, matches
+
+
+def _new_uids(
+    rows: list[dict[str, Any]], matched: Mapping[int, int], bridge_id: str, high: int
+) -> dict[int, str]:
+    """Ids for the unmatched rows, numbered above ``high`` in the order of their keys."""
+    new_order = sorted(
+        (i for i in range(len(rows)) if i not in matched), key=lambda i: rows[i]["defect_key"]
+    )
+    return {i: f"{bridge_id}-D{high + k + 1:04d}" for k, i in enumerate(new_order)}
+
+
+def _track_columns(
+    rows: list[dict[str, Any]],
+    defects: list[_Defect],
+    matched: Mapping[int, int],
+    new_uid: Mapping[int, str],
+    pdf: pd.DataFrame,
+    previous: PreviousCubes | None,
+    prev_date: str | None,
+    config: CubesConfig,
+) -> None:
+    """Fill (in place) each row's id, status, changes since the previous inspection and
+    comment."""
+    nan = float("nan")
+    for i, (row, d) in enumerate(zip(rows, defects, strict=True)):
+        change = {"length_m": nan, "max_width_mm": nan, "area_m2": nan}
+        trend: dict[str, int] = {}
+        if i in matched:
+            prev = pdf.iloc[matched[i]]
+            grown, change, trend = _grown(d, prev, config)
+            row.update(
+                defect_uid=str(prev["defect_uid"]),
+                status="grown" if grown else "unchanged",
+                previous_defect_key=str(prev["defect_key"]),
+            )
+        else:
+            row.update(
+                defect_uid=new_uid[i],
+                status="baseline" if previous is None else "new",
+                previous_defect_key=None,
+            )
+        row.update(
+            previous_inspection_date=prev_date,
+            length_change_m=change["length_m"],
+            max_width_change_mm=change["max_width_mm"],
+            area_change_m2=change["area_m2"],
+            general_comments=_comment(
+                d, row["condition_state"], row["component"], row["status"], prev_date, change, trend
+            ),
+        )
+
+
+def _not_found_again(
+    pdf: pd.DataFrame, matched: Mapping[int, int], no_bridge: str | None
+) -> pd.DataFrame:
+    """The previous rows no current defect matched (none when the flight saw no bridge)."""
+    matched_prev = set(matched.values())
+    lost = [] if no_bridge else [j for j in range(len(pdf)) if j not in matched_prev]
+    return pdf.iloc[lost].reset_index(drop=True)
+
+
+def _log_summary(bridge_id: str, inspection_date: str, summary: Mapping[str, Any]) -> None:
+    """One log line of the inspection's defect counts."""
+    log.info(
+        "%s %s: %d defects (%d matched, %d new, %d grown), %d not found again",
+        bridge_id,
+        inspection_date,
+        summary["defect_count"],
+        summary["matched"],
+        summary["new"],
+        summary["grown"],
+        summary["not_found_again_count"],
+    )
+
+
 def build_damage_cubes(
     defects3d: pd.DataFrame,
     *,
@@ -769,81 +904,40 @@ def build_damage_cubes(
     defects = _read_defects(defects3d)
     origin, epsg, crs_source = _crs_origin(defects3d, defects, georeference)
     infos, by_id = _element_lookup(elements, defects)
-
-    rows: list[dict[str, Any]] = []
-    tracks: list[Track] = []
-    for d in defects:
-        info = by_id.get(d.element_id) if d.element_id else None
-        row, track = _cube(d, info, origin, epsg, config, image_suffix)
-        rows.append(
-            {"bridge_id": bridge_id, "inspection_date": inspection_date, "defect_key": d.key, **row}
-        )
-        tracks.append(track)
-    if rows:
-        lon, lat = _lonlat(np.array([t.centre for t in tracks]), epsg)
-        for row, lo, la in zip(rows, lon, lat, strict=True):
-            row["lon_deg"], row["lat_deg"] = float(lo), float(la)
+    rows, tracks = _cube_rows(
+        defects,
+        by_id,
+        origin,
+        epsg,
+        config,
+        image_suffix,
+        bridge_id=bridge_id,
+        inspection_date=inspection_date,
+    )
 
     # stable ids: match to the previous inspection, number the rest above its highest
     prev_date = previous.inspection_date if previous is not None else None
-    pdf = pd.DataFrame()
-    high = 0
-    matches: list[tuple[int, int, float]] = []
-    if previous is not None:
-        high = _check_previous(previous, bridge_id, inspection_date)
-        pdf = previous.damage_cubes.reset_index(drop=True)
-        if len(pdf) and defects:
-            if origin is None:
-                raise ValueError(
-                    "the current defects have no CRS coordinates (no georeference, and "
-                    "defects3d has no 'easting_m'/'epsg' values), so they cannot be matched "
-                    "to the previous inspection's; georeference the inspection or pass "
-                    "previous=None to start a new baseline"
-                )
-            prev_tracks, pdf = _previous_tracks(previous, epsg)
-            matches = match_tracks(tracks, prev_tracks, config)
-    matched = {i: j for i, j, _ in matches}
-    new_order = sorted(
-        (i for i in range(len(rows)) if i not in matched), key=lambda i: rows[i]["defect_key"]
+    pdf, high, matches = _match_previous(
+        previous,
+        defects,
+        tracks,
+        origin,
+        epsg,
+        config,
+        bridge_id=bridge_id,
+        inspection_date=inspection_date,
     )
-    new_uid = {i: f"{bridge_id}-D{high + k + 1:04d}" for k, i in enumerate(new_order)}
-    high += len(new_order)
-    nan = float("nan")
-    for i, (row, d) in enumerate(zip(rows, defects, strict=True)):
-        change = {"length_m": nan, "max_width_mm": nan, "area_m2": nan}
-        trend: dict[str, int] = {}
-        if i in matched:
-            prev = pdf.iloc[matched[i]]
-            grown, change, trend = _grown(d, prev, config)
-            row.update(
-                defect_uid=str(prev["defect_uid"]),
-                status="grown" if grown else "unchanged",
-                previous_defect_key=str(prev["defect_key"]),
-            )
-        else:
-            row.update(
-                defect_uid=new_uid[i],
-                status="baseline" if previous is None else "new",
-                previous_defect_key=None,
-            )
-        row.update(
-            previous_inspection_date=prev_date,
-            length_change_m=change["length_m"],
-            max_width_change_mm=change["max_width_mm"],
-            area_change_m2=change["area_m2"],
-            general_comments=_comment(
-                d, row["condition_state"], row["component"], row["status"], prev_date, change, trend
-            ),
-        )
+    matched = {i: j for i, j, _ in matches}
+    new_uid = _new_uids(rows, matched, bridge_id, high)
+    high += len(new_uid)
+    _track_columns(rows, defects, matched, new_uid, pdf, previous, prev_date, config)
     cubes = (
         conform(pd.DataFrame(rows), DAMAGE_CUBE_SCHEMA) if rows else empty_frame(DAMAGE_CUBE_SCHEMA)
     )
     conditions, capped = element_conditions(
         infos, cubes, bridge_id=bridge_id, inspection_date=inspection_date
     )
-    matched_prev = set(matched.values())
-    lost = [] if no_bridge else [j for j in range(len(pdf)) if j not in matched_prev]
-    not_found = pdf.iloc[lost].reset_index(drop=True)
+    not_found = _not_found_again(pdf, matched, no_bridge)
     summary = _summary(
         bridge_id=bridge_id,
         inspection_date=inspection_date,
@@ -860,16 +954,7 @@ def build_damage_cubes(
         high=high,
     )
     summary["no_bridge"] = no_bridge
-    log.info(
-        "%s %s: %d defects (%d matched, %d new, %d grown), %d not found again",
-        bridge_id,
-        inspection_date,
-        summary["defect_count"],
-        summary["matched"],
-        summary["new"],
-        summary["grown"],
-        summary["not_found_again_count"],
-    )
+    _log_summary(bridge_id, inspection_date, summary)
     return CubesResult(
         cubes=cubes, conditions=conditions, summary=summary, not_found_again=not_found
     )

@@ -282,6 +282,226 @@ def _box(img: np.ndarray, k: int) -> np.ndarray:
     return cv2.boxFilter(img, cv2.CV_32F, (k, k), borderType=cv2.BORDER_REFLECT)
 
 
+def _along(kinv: np.ndarray, vec: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """float32 (y1 - y0, x1 - x0): camera-frame ``vec`` dotted with each pixel's ray
+    ``K^-1 [x, y, 1]`` over ``box = (x0, y0, x1, y1)`` (linear in the pixel coordinates)."""
+    x0, y0, x1, y1 = box
+    row = kinv.T @ vec
+    return linear_in_pixels(row, x1 - x0, y1 - y0, x0=x0, y0=y0, dtype=np.float32)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Reference:
+    """The reference view and its window statistics (all (h, w)).
+
+    ``ref_f`` grey levels, float32; ``mu_i``, ``var_i`` their windowed mean and variance;
+    ``textured`` where the standard deviation exceeds ``min_texture``; ``kinv`` the
+    inverse intrinsics; ``ray_norm`` the length of each pixel's ray ``K^-1 [x, y, 1]``.
+    """
+
+    view: PinholeView
+    ref_f: np.ndarray
+    mu_i: np.ndarray
+    var_i: np.ndarray
+    textured: np.ndarray
+    kinv: np.ndarray
+    ray_norm: np.ndarray
+
+
+def _reference(ref_gray: np.ndarray, ref: PinholeView, k: int, min_texture: float) -> _Reference:
+    """Window statistics of the reference image (window ``k`` px) and its pixel rays."""
+    h, w = ref.height, ref.width
+    ref_f = ref_gray.astype(np.float32)
+    mu_i = _box(ref_f, k)
+    var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
+    textured = var_i > min_texture**2
+    # A camera-frame vector's dot product with each pixel's ray is linear in the pixel
+    # coordinates: per plane, depth and in-plane coordinates are a few (h, w) operations.
+    kinv = np.linalg.inv(ref.K)
+    ray_norm = np.sqrt(sum(_along(kinv, e, (0, 0, w, h)) ** 2 for e in np.eye(3)))
+    return _Reference(ref, ref_f, mu_i, var_i, textured, kinv, ray_norm)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _PlaneInView:
+    """A plane where the reference may see it.
+
+    ``box`` ``(x0, y0, x1, y1)`` pixels; ``z`` float32 depth (metres, camera z) and
+    ``mask`` the pixels to test, both over the box; ``n_c . x + d_c = 0`` the plane in
+    the reference camera frame.
+    """
+
+    box: tuple[int, int, int, int]
+    z: np.ndarray
+    mask: np.ndarray
+    n_c: np.ndarray
+    d_c: float
+
+
+def _plane_in_view(
+    plane: Plane,
+    r: _Reference,
+    k: int,
+    depth_range_m: tuple[float, float],
+    cos_max: np.float32,
+) -> _PlaneInView | None:
+    """The reference pixels that may see ``plane``: within the depth range, not too
+    oblique, textured, inside its bounds; None with fewer than 50 of them."""
+    ref = r.view
+    box = _plane_box(plane, ref, pad=k)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    roi = (slice(y0, y1), slice(x0, x1))
+    z_near, z_far = depth_range_m
+    n_c, d_c, _ = _in_camera(plane, ref)
+    denom = _along(r.kinv, n_c, box)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.float32(-d_c) / denom
+    mask = (z > z_near) & (z < z_far) & (np.abs(denom) > cos_max * r.ray_norm[roi])
+    mask &= r.textured[roi]
+    if mask.sum() < 50:
+        return None
+    # in-plane coordinates, in the camera frame: (z ray - centre_cam) . axes_cam
+    centre_c = ref.R @ plane.centre + ref.t
+    for j in range(2):
+        axis_c = ref.R @ plane.axes[j]
+        coord = z * _along(r.kinv, axis_c, box)
+        coord -= np.float32(centre_c @ axis_c)
+        mask &= (coord >= plane.extent[j, 0]) & (coord <= plane.extent[j, 1])
+    if mask.sum() < 50:
+        return None
+    return _PlaneInView(box, z, mask, n_c, d_c)
+
+
+def _warped_ncc(
+    src_f: np.ndarray,
+    one: np.ndarray,
+    hom: np.ndarray,
+    size: tuple[int, int],
+    ri: np.ndarray,
+    mi: np.ndarray,
+    vi: np.ndarray,
+    k: int,
+    kernel: np.ndarray,
+    min_texture: float,
+) -> np.ndarray | None:
+    """float32 NCC (box shape) of the reference window with the neighbour warped by the
+    plane's homography ``hom`` (box pixels -> neighbour pixels); -1 where the neighbour is
+    textureless or off its frame. None where the neighbour does not see the box at all."""
+    inside = cv2.warpPerspective(one, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+    if not cv2.countNonZero(inside):  # the neighbour does not see this box
+        return None
+    warped = cv2.warpPerspective(src_f, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    mu_w = _box(warped, k)
+    var_w = _box(warped * warped, k)
+    var_w -= mu_w * mu_w
+    cov = _box(ri * warped, k)
+    cov -= mi * mu_w
+    denom = vi * var_w
+    np.maximum(denom, 1e-6, out=denom)
+    np.sqrt(denom, out=denom)
+    cov /= denom
+    ok = (var_w > min_texture**2) & (cv2.erode(inside, kernel) > 0)
+    return np.where(ok, cov, np.float32(-1.0))
+
+
+def _top_nccs(
+    r: _Reference,
+    pv: _PlaneInView,
+    srcs: list[tuple[np.ndarray, PinholeView]],
+    ones: list[np.ndarray],
+    need: int,
+    k: int,
+    kernel: np.ndarray,
+    min_texture: float,
+) -> np.ndarray:
+    """float32 (need, box h, box w): each pixel's best ``need`` neighbour NCCs for the
+    plane, descending; -1 where fewer neighbours see it."""
+    ref, kinv = r.view, r.kinv
+    n_c, d_c = pv.n_c, pv.d_c
+    x0, y0, x1, y1 = pv.box
+    roi = (slice(y0, y1), slice(x0, x1))
+    size = (x1 - x0, y1 - y0)
+    shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
+    ri, mi, vi = r.ref_f[roi], r.mu_i[roi], r.var_i[roi]
+    # running mean of the best ``need`` NCCs: keep the top ``need`` per pixel
+    top = np.full((need, y1 - y0, x1 - x0), -1.0, np.float32)
+    for (src_f, src), one in zip(srcs, ones, strict=True):
+        r_rel = src.R @ ref.R.T
+        t_rel = src.t - r_rel @ ref.t
+        hom = src.K @ (r_rel - np.outer(t_rel, n_c) / d_c) @ kinv @ shift
+        value = _warped_ncc(src_f, one, hom, size, ri, mi, vi, k, kernel, min_texture)
+        if value is None:
+            continue
+        for slot in top:  # insertion into the sorted (descending) top list
+            higher = np.maximum(slot, value)
+            np.minimum(slot, value, out=value)
+            slot[...] = higher
+    return top
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Winners:
+    """The best plane so far per pixel, all (h, w) and updated in place: ``score``
+    float32 (-1: none), ``depth`` float32 metres (0: none), ``index`` int32 (-1: none)."""
+
+    score: np.ndarray
+    depth: np.ndarray
+    index: np.ndarray
+
+    @classmethod
+    def empty(cls, h: int, w: int) -> _Winners:
+        return cls(
+            np.full((h, w), -1.0, np.float32),
+            np.zeros((h, w), np.float32),
+            np.full((h, w), -1, np.int32),
+        )
+
+    def take(
+        self, roi: tuple[slice, slice], win: np.ndarray, score: np.ndarray, z: np.ndarray, p: int
+    ) -> None:
+        """Plane ``p`` wins the pixels ``win`` of ``roi`` with these scores and depths."""
+        self.score[roi][win] = score[win]
+        self.depth[roi][win] = z[win]
+        self.index[roi][win] = p
+
+
+def _keep_winners(
+    best: _Winners,
+    single: _Winners | None,
+    *,
+    min_ncc: float,
+    single_view_ncc: float | None,
+    interior_px: int,
+    surfaces: np.ndarray | None,
+    n_planes: int,
+) -> None:
+    """Clear (in place) the pixels of ``best`` that score too low or lie on a face's rim;
+    fill from ``single`` (single-neighbour winners) where it is given and strict enough."""
+    keep = best.score >= min_ncc
+    if single is not None:
+        fill = ~keep & (single.score >= single_view_ncc)
+        best.score[fill], best.depth[fill], best.index[fill] = (
+            single.score[fill],
+            single.depth[fill],
+            single.index[fill],
+        )
+        keep |= fill
+    if interior_px > 0:
+        # a window that straddles a face's edge scores the edge, not the pixel: keep only
+        # pixels whose neighbourhood took the same plane
+        table = np.append(
+            np.arange(n_planes) if surfaces is None else np.asarray(surfaces), -1
+        ).astype(np.float32)
+        lab = np.where(keep, table[best.index], -1.0).astype(np.float32)
+        kern = np.ones((2 * interior_px + 1, 2 * interior_px + 1), np.uint8)
+        keep &= (cv2.erode(lab, kern) == lab) & (cv2.dilate(lab, kern) == lab)
+    best.depth[~keep] = 0.0
+    best.index[~keep] = -1
+    best.score[~keep] = -1.0
+
+
 def plane_sweep_depth(
     ref_gray: np.ndarray,
     ref: PinholeView,
@@ -357,120 +577,42 @@ def plane_sweep_depth(
         )
     h, w = ref.height, ref.width
     k = window_px
-    ref_f = ref_gray.astype(np.float32)
-    mu_i = _box(ref_f, k)
-    var_i = _box(ref_f * ref_f, k) - mu_i * mu_i
-    textured = var_i > min_texture**2
-    # A camera-frame vector's dot product with each pixel's ray is linear in the pixel
-    # coordinates: per plane, depth and in-plane coordinates are a few (h, w) operations.
-    kinv = np.linalg.inv(ref.K)
-
-    def along(vec: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
-        x0, y0, x1, y1 = box
-        row = kinv.T @ vec
-        return linear_in_pixels(row, x1 - x0, y1 - y0, x0=x0, y0=y0, dtype=np.float32)
-
-    ray_norm = np.sqrt(sum(along(e, (0, 0, w, h)) ** 2 for e in np.eye(3)))
+    r = _reference(ref_gray, ref, k, min_texture)
     srcs = [(g.astype(np.float32), v) for g, v in sources]
     ones = [np.full(g.shape, 255, np.uint8) for g, _ in sources]
-    best = np.full((h, w), -1.0, np.float32)
-    depth = np.zeros((h, w), np.float32)
-    index = np.full((h, w), -1, np.int32)
+    best = _Winners.empty(h, w)
     need = min(min_views, len(srcs))
     if need == 0:
-        return PlaneSweepResult(depth, np.zeros((h, w, 3), np.float32), best, index)
-    single = single_view_ncc is not None and need >= 2
-    if single:
-        best1 = np.full((h, w), -1.0, np.float32)
-        depth1 = np.zeros((h, w), np.float32)
-        index1 = np.full((h, w), -1, np.int32)
-    z_near, z_far = depth_range_m
+        return PlaneSweepResult(best.depth, np.zeros((h, w, 3), np.float32), best.score, best.index)
+    single = _Winners.empty(h, w) if single_view_ncc is not None and need >= 2 else None
     cos_max = np.float32(np.cos(np.radians(max_incidence_deg)))
     kernel = np.ones((k, k), np.uint8)
     for p_idx, plane in enumerate(planes):
-        box = _plane_box(plane, ref, pad=k)
-        if box is None:
+        pv = _plane_in_view(plane, r, k, depth_range_m, cos_max)
+        if pv is None:
             continue
-        x0, y0, x1, y1 = box
+        x0, y0, x1, y1 = pv.box
         roi = (slice(y0, y1), slice(x0, x1))
-        n_c, d_c, _ = _in_camera(plane, ref)
-        denom = along(n_c, box)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.float32(-d_c) / denom
-        mask = (z > z_near) & (z < z_far) & (np.abs(denom) > cos_max * ray_norm[roi])
-        mask &= textured[roi]
-        if mask.sum() < 50:
-            continue
-        # in-plane coordinates, in the camera frame: (z ray - centre_cam) . axes_cam
-        centre_c = ref.R @ plane.centre + ref.t
-        for j in range(2):
-            axis_c = ref.R @ plane.axes[j]
-            coord = z * along(axis_c, box)
-            coord -= np.float32(centre_c @ axis_c)
-            mask &= (coord >= plane.extent[j, 0]) & (coord <= plane.extent[j, 1])
-        if mask.sum() < 50:
-            continue
-        size = (x1 - x0, y1 - y0)
-        shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
-        ri, mi, vi = ref_f[roi], mu_i[roi], var_i[roi]
-        # running mean of the best ``need`` NCCs: keep the top ``need`` per pixel
-        top = np.full((need, y1 - y0, x1 - x0), -1.0, np.float32)
-        for (src_f, src), one in zip(srcs, ones, strict=True):
-            r_rel = src.R @ ref.R.T
-            t_rel = src.t - r_rel @ ref.t
-            hom = src.K @ (r_rel - np.outer(t_rel, n_c) / d_c) @ kinv @ shift
-            inside = cv2.warpPerspective(
-                one, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
-            )
-            if not cv2.countNonZero(inside):  # the neighbour does not see this box
-                continue
-            warped = cv2.warpPerspective(
-                src_f, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-            )
-            mu_w = _box(warped, k)
-            var_w = _box(warped * warped, k)
-            var_w -= mu_w * mu_w
-            cov = _box(ri * warped, k)
-            cov -= mi * mu_w
-            denom = vi * var_w
-            np.maximum(denom, 1e-6, out=denom)
-            np.sqrt(denom, out=denom)
-            cov /= denom
-            ok = (var_w > min_texture**2) & (cv2.erode(inside, kernel) > 0)
-            value = np.where(ok, cov, np.float32(-1.0))
-            for slot in top:  # insertion into the sorted (descending) top list
-                higher = np.maximum(slot, value)
-                np.minimum(slot, value, out=value)
-                slot[...] = higher
+        mask, z = pv.mask, pv.z
+        top = _top_nccs(r, pv, srcs, ones, need, k, kernel, min_texture)
         score = np.where(np.all(top > -1.0, axis=0), top.mean(axis=0), -1.0)
-        win = mask & (score > best[roi])
-        best[roi][win] = score[win]
-        depth[roi][win] = z[win]
-        index[roi][win] = p_idx
-        if single:
+        best.take(roi, mask & (score > best.score[roi]), score, z, p_idx)
+        if single is not None:
             # seen by one neighbour only: its NCC, for the pixels no plane wins otherwise
-            alone = mask & (top[0] > best1[roi]) & (top[1] <= -1.0)
-            best1[roi][alone] = top[0][alone]
-            depth1[roi][alone] = z[alone]
-            index1[roi][alone] = p_idx
-    keep = best >= min_ncc
-    if single:
-        fill = ~keep & (best1 >= single_view_ncc)
-        best[fill], depth[fill], index[fill] = best1[fill], depth1[fill], index1[fill]
-        keep |= fill
-    if interior_px > 0:
-        # a window that straddles a face's edge scores the edge, not the pixel: keep only
-        # pixels whose neighbourhood took the same plane
-        table = np.append(
-            np.arange(len(planes)) if surfaces is None else np.asarray(surfaces), -1
-        ).astype(np.float32)
-        lab = np.where(keep, table[index], -1.0).astype(np.float32)
-        kern = np.ones((2 * interior_px + 1, 2 * interior_px + 1), np.uint8)
-        keep &= (cv2.erode(lab, kern) == lab) & (cv2.dilate(lab, kern) == lab)
-    depth[~keep] = 0.0
-    index[~keep] = -1
-    best[~keep] = -1.0
-    return PlaneSweepResult(depth, _facing_normals(planes, ref, index), best, index)
+            alone = mask & (top[0] > single.score[roi]) & (top[1] <= -1.0)
+            single.take(roi, alone, top[0], z, p_idx)
+    _keep_winners(
+        best,
+        single,
+        min_ncc=min_ncc,
+        single_view_ncc=single_view_ncc,
+        interior_px=interior_px,
+        surfaces=surfaces,
+        n_planes=len(planes),
+    )
+    return PlaneSweepResult(
+        best.depth, _facing_normals(planes, ref, best.index), best.score, best.index
+    )
 
 
 def _facing_normals(planes: list[Plane], view: PinholeView, index: np.ndarray) -> np.ndarray:

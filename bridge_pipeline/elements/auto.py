@@ -186,6 +186,313 @@ def _ground_height(xy: np.ndarray, z: np.ndarray, up: np.ndarray, cell_m: float 
     return zmin[j]
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Points:
+    """Per-point quantities (all (n,)) the naming rules share.
+
+    ``s``, ``t`` along and across the bridge, ``at = |t|``, ``z`` height (metres);
+    ``nz`` the normal's up component and ``ns`` its component along the axis;
+    ``ground_h`` the terrain height under each point (m), ``ground`` the terrain points;
+    ``in_width`` within the deck's half width, ``in_deck_s`` between the deck ends.
+    """
+
+    xyz: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    at: np.ndarray
+    z: np.ndarray
+    nz: np.ndarray
+    ns: np.ndarray
+    ground_h: np.ndarray
+    ground: np.ndarray
+    in_width: np.ndarray
+    in_deck_s: np.ndarray
+
+
+def _points(xyz: np.ndarray, normals: np.ndarray, fr: BridgeFrame) -> _Points:
+    """The cloud in the bridge frame, with its terrain."""
+    s, t = fr.to_frame(xyz)
+    z = xyz[:, 2]
+    nz = normals[:, 2]
+    ns = normals[:, :2] @ fr.axis
+    hw, zsf = fr.half_width_m, fr.z_soffit_m
+    s0, s1 = fr.deck_s_m
+    at = np.abs(t)
+    ground_h = _ground_height(xyz[:, :2], z, (nz > 0.7) & (z < zsf - 1.0))
+    ground = (z < ground_h + 0.4) & (nz > 0.6) & (z < zsf - 1.0)
+    in_width = at <= hw + 0.05
+    in_deck_s = (s >= s0 - 0.02) & (s <= s1 + 0.02)
+    return _Points(xyz, s, t, at, z, nz, ns, ground_h, ground, in_width, in_deck_s)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Labels:
+    """The element index per point (int32, -1: none) and the elements, filled in place."""
+
+    lab: np.ndarray
+    elements: list[ElementLabel]
+
+    def add(self, eid: str, name: str, etype: str, mask: np.ndarray) -> None:
+        """A new element of the still unlabelled points of ``mask`` (none if there are none)."""
+        mask = mask & (self.lab < 0)
+        if mask.sum() == 0:
+            return
+        self.lab[mask] = len(self.elements)
+        self.elements.append(ElementLabel(eid, name, etype, AASHTO_BY_TYPE[etype][0]))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Ends:
+    """Where the abutments are along the axis (metres of ``s``).
+
+    ``s_af1``, ``s_af2`` the front faces (facing the span), ``s_ab1``, ``s_ab2`` the backs
+    (where the wing walls start); ``wing1``, ``wing2`` the wing walls' runs
+    ``(s_min, s_max, count)`` beyond each end.
+    """
+
+    s_af1: float
+    s_af2: float
+    s_ab1: float
+    s_ab2: float
+    wing1: list[tuple[float, float, int]]
+    wing2: list[tuple[float, float, int]]
+
+
+def _abutment_ends(p: _Points, fr: BridgeFrame) -> _Ends:
+    """Abutment front faces and the wing walls beyond the deck ends."""
+    s, z, nz, ns, at, in_width = p.s, p.z, p.nz, p.ns, p.at, p.in_width
+    hw, tr, zt, zsf = fr.half_width_m, fr.rail_inner_m, fr.z_top_m, fr.z_soffit_m
+    s0, s1 = fr.deck_s_m
+    lowband = (z > fr.z_ground_m + 0.3) & (z < fr.z_ground_m + 0.6 * (zsf - fr.z_ground_m))
+    f1 = lowband & (ns > 0.85) & (s > s0 - 0.5) & (s < s0 + 3.0) & in_width
+    f2 = lowband & (ns < -0.85) & (s < s1 + 0.5) & (s > s1 - 3.0) & in_width
+    s_af1 = _mode(s[f1], 0.05) if f1.sum() > 20 else s0
+    s_af2 = _mode(s[f2], 0.05) if f2.sum() > 20 else s1
+    rb = (z > zt + 0.15) & (z < zt + 0.6) & (at > tr - 0.1) & (at < hw + 0.15)
+    runs = _runs(s[rb], 0.1, 0.2)
+    wing1 = [r for r in runs if r[1] < s0 - 0.05 and s0 - r[1] < 2.0 and r[2] > 20]
+    wing2 = [r for r in runs if r[0] > s1 + 0.05 and r[0] - s1 < 2.0 and r[2] > 20]
+    s_ab1 = wing1[-1][1] if wing1 else s0 - 0.5
+    s_ab2 = wing2[0][0] if wing2 else s1 + 0.5
+    # the wing walls run outwards from the abutment backs as long as walls go on
+    walls = (np.abs(nz) < 0.4) & (at > tr - 0.5) & (at < hw + 0.15)
+    walls &= z > fr.z_ground_m + 0.3
+    if wing1:
+        r = [x for x in _runs(s[walls & (s < s_ab1 + 0.05)], 0.1, 0.3) if x[1] >= s_ab1 - 0.1]
+        wing1 = r[-1:] if r else wing1
+    if wing2:
+        r = [x for x in _runs(s[walls & (s > s_ab2 - 0.05)], 0.1, 0.3) if x[0] <= s_ab2 + 0.1]
+        wing2 = r[:1] if r else wing2
+    return _Ends(s_af1, s_af2, s_ab1, s_ab2, wing1, wing2)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Girders:
+    """The superstructure under the soffit: ``has_girders`` (else a slab); the girder
+    bottoms' height ``z_gb`` (m, NaN for a slab) and their lines ``(t_min, t_max)``
+    across the deck; ``z_sub_top`` the top of the substructure (m)."""
+
+    has_girders: bool
+    z_gb: float
+    lines: list[tuple[float, float]]
+    z_sub_top: float
+
+
+def _label_deck(p: _Points, fr: BridgeFrame, labels: _Labels, ends: _Ends) -> _Girders:
+    """Railings and the deck (or slab); whether girders stand under the soffit."""
+    s, t, z, nz, at = p.s, p.t, p.z, p.nz, p.at
+    in_width, in_deck_s = p.in_width, p.in_deck_s
+    hw, tr, zt, zsf = fr.half_width_m, fr.rail_inner_m, fr.z_top_m, fr.z_soffit_m
+    rail = in_deck_s & (z > zt + 0.003) & (at >= tr - 0.03) & in_width
+    rail &= ~((nz > 0.8) & (z < zt + 0.02))
+    labels.add("railing-L", "Railing left", "railing", rail & (t > 0))
+    labels.add("railing-R", "Railing right", "railing", rail & (t < 0))
+    deck_z = (z >= zsf - 0.02) & (z <= zt + 0.3)
+    edge = (z > zsf + 0.03) | (nz < -0.5) | (at > hw - 0.05)
+    deck_mask = in_deck_s & in_width & deck_z & edge
+    sup_bot = (nz < -0.85) & (z < zsf - 0.1) & (z > zsf - 1.6) & (s > ends.s_af1)
+    sup_bot &= s < ends.s_af2
+    sup_bot &= at < hw
+    has_girders = sup_bot.sum() > 0.05 * max(1, ((nz < -0.85) & (np.abs(z - zsf) < 0.03)).sum())
+    deck_type = "deck" if has_girders else "slab"
+    labels.add("deck", "Deck" if has_girders else "Slab", deck_type, deck_mask)
+
+    z_sub_top = zsf - 0.02
+    lines: list[tuple[float, float]] = []
+    z_gb = float("nan")
+    if has_girders:
+        z_gb = _mode(z[sup_bot], 0.02)
+        gb = sup_bot & (np.abs(z - z_gb) < 0.03)
+        lines = [(a, b) for a, b, c in _runs(t[gb], 0.02, 0.08) if c >= 10]
+        z_sub_top = z_gb - 0.03
+    return _Girders(has_girders, z_gb, lines, z_sub_top)
+
+
+def _find_piers(
+    p: _Points, fr: BridgeFrame, ends: _Ends, z_sub_top: float
+) -> tuple[np.ndarray, list[tuple[float, float, int]]]:
+    """The substructure points between the abutment faces, and its runs along the axis
+    that stand clear of the abutments: the piers ``(s_min, s_max, count)``."""
+    s, z, at = p.s, p.z, p.at
+    sub = (s > ends.s_af1 + 0.05) & (s < ends.s_af2 - 0.05) & (at < fr.half_width_m + 0.3)
+    sub &= z < z_sub_top
+    sub &= ~p.ground & (z > p.ground_h + 0.02)
+    # a pier stands clear of the abutments: a run of points that reaches into the band
+    # in front of an abutment face is that face (seen a little off, or its footing)
+    piers = [
+        r
+        for r in _runs(s[sub], 0.1, 0.5)
+        if r[2] >= 30
+        and r[0] > ends.s_af1 + PIER_CLEARANCE_M
+        and r[1] < ends.s_af2 - PIER_CLEARANCE_M
+    ]
+    return sub, piers
+
+
+def _label_girders(
+    p: _Points,
+    fr: BridgeFrame,
+    labels: _Labels,
+    gir: _Girders,
+    piers: list[tuple[float, float, int]],
+) -> None:
+    """Pier caps (the girders' seats), girders per line and span, and diaphragms."""
+    s, t, z, nz, ns = p.s, p.t, p.z, p.nz, p.ns
+    s0, s1 = fr.deck_s_m
+    zsf = fr.z_soffit_m
+    z_gb, lines = gir.z_gb, gir.lines
+    supports = [0.5 * (a + b) for a, b, _ in piers]
+    span_edges = [s0 - 1.0, *supports, s1 + 1.0]
+    band = p.in_deck_s & p.in_width & (z >= z_gb - 0.03) & (z < zsf + 0.03) & (labels.lab < 0)
+    seat = band & (nz > 0.85) & (z < z_gb + 0.04)
+    for pi, (a, b, _) in enumerate(piers):
+        labels.add(
+            f"pier-{pi + 1}-cap",
+            f"Pier {pi + 1} cap",
+            "pier_cap",
+            seat & (s >= a - 0.05) & (s <= b + 0.05),
+        )
+    # the abutment back walls face the span at the deck ends
+    back = ((s < s0 + 0.03) & (ns > 0.85)) | ((s > s1 - 0.03) & (ns < -0.85))
+    band &= ~seat & ~back
+    in_line = np.zeros(len(s), bool)
+    for a, b in lines:
+        in_line |= (t >= a - 0.02) & (t <= b + 0.02)
+    for k in range(len(span_edges) - 1):
+        sk = (s >= span_edges[k]) & (s < span_edges[k + 1])
+        for j, (a, b) in enumerate(lines):
+            m = band & sk & (t >= a - 0.02) & (t <= b + 0.02)
+            labels.add(f"girder-s{k + 1}-g{j + 1}", f"Girder G{j + 1}, span {k + 1}", "girder", m)
+    dia = band & ~in_line & (s >= s0) & (s <= s1)
+    dia &= (t > lines[0][0]) & (t < lines[-1][1])
+    dbot = dia & (nz < -0.85)
+    if dbot.sum() > 20:
+        dia &= z > _mode(z[dbot], 0.02) - 0.02
+    druns = [r for r in _runs(s[dia & (labels.lab < 0)], 0.05, 0.5) if r[2] >= 30]
+    for di, (a, b, _) in enumerate(druns):
+        labels.add(
+            f"diaphragm-{di + 1}", f"Diaphragm {di + 1}", "diaphragm", dia & (s >= a) & (s <= b)
+        )
+
+
+def _label_piers(
+    p: _Points,
+    fr: BridgeFrame,
+    labels: _Labels,
+    sub: np.ndarray,
+    piers: list[tuple[float, float, int]],
+    z_sub_top: float,
+) -> None:
+    """Each pier: a cap where a down-facing face caps it, then one wall or its columns."""
+    s, t, z, nz = p.s, p.t, p.z, p.nz
+    lab, elements = labels.lab, labels.elements
+    for pi, (a, b, _) in enumerate(piers):
+        g = sub & (s >= a - 0.05) & (s <= b + 0.05) & (lab < 0)
+        caps = g & (nz < -0.85) & (z > 0.5 * (fr.z_ground_m + z_sub_top))
+        cap_done = any(e.element_id == f"pier-{pi + 1}-cap" for e in elements)
+        if caps.sum() >= 20:
+            z_cb = _mode(z[caps], 0.02)
+            cap_mask = g & (z >= z_cb - 0.02)
+            if cap_done:
+                ci = next(i for i, e in enumerate(elements) if e.element_id == f"pier-{pi + 1}-cap")
+                lab[cap_mask & (lab < 0)] = ci
+            else:
+                labels.add(f"pier-{pi + 1}-cap", f"Pier {pi + 1} cap", "pier_cap", cap_mask)
+            g = g & (z < z_cb - 0.02)
+        cols = [r for r in _runs(t[g], 0.05, 0.3) if r[2] >= 20]
+        occ = sum(r[1] - r[0] for r in cols) / max(1e-6, cols[-1][1] - cols[0][0]) if cols else 0
+        wide = occ > 0.7 and (cols[-1][1] - cols[0][0]) > 3 * max(b - a, 0.3)
+        if wide:
+            labels.add(f"pier-{pi + 1}-wall", f"Pier {pi + 1} wall", "pier_wall", g)
+        else:
+            for cj, (ta, tb, _) in enumerate(cols):
+                labels.add(
+                    f"pier-{pi + 1}-column-{cj + 1}",
+                    f"Pier {pi + 1} column {cj + 1}",
+                    "column",
+                    g & (t >= ta - 0.02) & (t <= tb + 0.02),
+                )
+
+
+def _label_abutments(p: _Points, fr: BridgeFrame, labels: _Labels, ends: _Ends) -> None:
+    """The abutments (front face to back) and the wing walls beyond them."""
+    s, z, nz, ns = p.s, p.z, p.nz, p.ns
+    zt = fr.z_top_m
+    not_ground = ~p.ground
+    abut_w = p.at <= fr.half_width_m + 0.15
+    labels.add(
+        "abutment-1",
+        "Abutment 1",
+        "abutment",
+        not_ground & abut_w & (s >= ends.s_ab1 - 0.03) & (s <= ends.s_af1 + 0.03) & (z <= zt + 0.1),
+    )
+    labels.add(
+        "abutment-2",
+        "Abutment 2",
+        "abutment",
+        not_ground & abut_w & (s <= ends.s_ab2 + 0.03) & (s >= ends.s_af2 - 0.03) & (z <= zt + 0.1),
+    )
+    wall_like = (np.abs(nz) < 0.4) | ((nz > 0.85) & (z > zt + 0.3)) | (np.abs(ns) > 0.5)
+    for wi, runs_w in ((1, ends.wing1), (2, ends.wing2)):
+        if runs_w:
+            a, b = (runs_w[-1][0], runs_w[-1][1]) if wi == 1 else (runs_w[0][0], runs_w[0][1])
+            m = not_ground & wall_like & abut_w & (s >= a - 0.05) & (s <= b + 0.05)
+            labels.add(f"wingwall-{wi}", f"Wing walls, abutment {wi}", "wingwall", m)
+
+
+def _fill_envelope(p: _Points, fr: BridgeFrame, labels: _Labels, ends: _Ends) -> None:
+    """Leftovers inside the bridge envelope take their nearest labelled neighbour
+    (within 0.15 m)."""
+    s, z, lab = p.s, p.z, labels.lab
+    s0, s1 = fr.deck_s_m
+    lo_s = ends.wing1[-1][0] if ends.wing1 else ends.s_ab1
+    hi_s = ends.wing2[0][1] if ends.wing2 else ends.s_ab2
+    road_like = (p.nz > 0.85) & (np.abs(z - fr.z_top_m) < 0.15) & ((s < s0) | (s > s1))
+    env = (lab < 0) & ~p.ground & ~road_like & (p.at < fr.half_width_m + 0.15)
+    env &= (s > lo_s) & (s < hi_s)
+    if env.any() and (lab >= 0).any():
+        from scipy.spatial import cKDTree
+
+        have = np.flatnonzero(lab >= 0)
+        dist, j = cKDTree(p.xyz[have]).query(p.xyz[env], k=1, distance_upper_bound=0.15)
+        hit = np.isfinite(dist)
+        idx = np.flatnonzero(env)[hit]
+        lab[idx] = lab[have[j[hit]]]
+
+
+def _class_codes(p: _Points, fr: BridgeFrame, lab: np.ndarray) -> np.ndarray:
+    """ASPRS class per point (uint8): ground, road, vegetation, other; 17 on the bridge."""
+    z, nz = p.z, p.nz
+    cls = np.full(len(lab), CLASS_UNCLASSIFIED, np.uint8)
+    cls[p.ground] = CLASS_GROUND
+    road = (lab < 0) & (nz > 0.85) & (np.abs(z - fr.z_top_m) < 0.15)
+    cls[road] = CLASS_ROAD
+    veg = (lab < 0) & ~p.ground & ~road & (z > p.ground_h + 0.3)
+    cls[veg] = CLASS_VEGETATION
+    cls[lab >= 0] = 17
+    return cls
+
+
 def auto_segment(
     xyz: np.ndarray, normals: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, list[ElementLabel], BridgeFrame]:
@@ -208,185 +515,15 @@ def auto_segment(
     frame : BridgeFrame
     """
     fr = estimate_frame(xyz, normals)
-    s, t = fr.to_frame(xyz)
-    z = xyz[:, 2]
-    nz = normals[:, 2]
-    ns = normals[:, :2] @ fr.axis
-    n = len(xyz)
-    lab = np.full(n, -1, np.int32)
-    elements: list[ElementLabel] = []
-
-    def add(eid: str, name: str, etype: str, mask: np.ndarray) -> None:
-        mask = mask & (lab < 0)
-        if mask.sum() == 0:
-            return
-        lab[mask] = len(elements)
-        elements.append(ElementLabel(eid, name, etype, AASHTO_BY_TYPE[etype][0]))
-
-    hw, tr, zt, zsf = fr.half_width_m, fr.rail_inner_m, fr.z_top_m, fr.z_soffit_m
-    s0, s1 = fr.deck_s_m
-    at = np.abs(t)
-    ground_h = _ground_height(xyz[:, :2], z, (nz > 0.7) & (z < zsf - 1.0))
-    ground = (z < ground_h + 0.4) & (nz > 0.6) & (z < zsf - 1.0)
-    in_width = at <= hw + 0.05
-    in_deck_s = (s >= s0 - 0.02) & (s <= s1 + 0.02)
-
-    # abutment front faces (facing the span) and the wing walls beyond the deck ends
-    lowband = (z > fr.z_ground_m + 0.3) & (z < fr.z_ground_m + 0.6 * (zsf - fr.z_ground_m))
-    f1 = lowband & (ns > 0.85) & (s > s0 - 0.5) & (s < s0 + 3.0) & in_width
-    f2 = lowband & (ns < -0.85) & (s < s1 + 0.5) & (s > s1 - 3.0) & in_width
-    s_af1 = _mode(s[f1], 0.05) if f1.sum() > 20 else s0
-    s_af2 = _mode(s[f2], 0.05) if f2.sum() > 20 else s1
-    rb = (z > zt + 0.15) & (z < zt + 0.6) & (at > tr - 0.1) & (at < hw + 0.15)
-    runs = _runs(s[rb], 0.1, 0.2)
-    wing1 = [r for r in runs if r[1] < s0 - 0.05 and s0 - r[1] < 2.0 and r[2] > 20]
-    wing2 = [r for r in runs if r[0] > s1 + 0.05 and r[0] - s1 < 2.0 and r[2] > 20]
-    s_ab1 = wing1[-1][1] if wing1 else s0 - 0.5
-    s_ab2 = wing2[0][0] if wing2 else s1 + 0.5
-    # the wing walls run outwards from the abutment backs as long as walls go on
-    walls = (np.abs(nz) < 0.4) & (at > tr - 0.5) & (at < hw + 0.15)
-    walls &= z > fr.z_ground_m + 0.3
-    if wing1:
-        r = [x for x in _runs(s[walls & (s < s_ab1 + 0.05)], 0.1, 0.3) if x[1] >= s_ab1 - 0.1]
-        wing1 = r[-1:] if r else wing1
-    if wing2:
-        r = [x for x in _runs(s[walls & (s > s_ab2 - 0.05)], 0.1, 0.3) if x[0] <= s_ab2 + 0.1]
-        wing2 = r[:1] if r else wing2
-
-    # deck and railings
-    rail = in_deck_s & (z > zt + 0.003) & (at >= tr - 0.03) & in_width
-    rail &= ~((nz > 0.8) & (z < zt + 0.02))
-    add("railing-L", "Railing left", "railing", rail & (t > 0))
-    add("railing-R", "Railing right", "railing", rail & (t < 0))
-    deck_z = (z >= zsf - 0.02) & (z <= zt + 0.3)
-    edge = (z > zsf + 0.03) | (nz < -0.5) | (at > hw - 0.05)
-    deck_mask = in_deck_s & in_width & deck_z & edge
-    sup_bot = (nz < -0.85) & (z < zsf - 0.1) & (z > zsf - 1.6) & (s > s_af1) & (s < s_af2)
-    sup_bot &= at < hw
-    has_girders = sup_bot.sum() > 0.05 * max(1, ((nz < -0.85) & (np.abs(z - zsf) < 0.03)).sum())
-    deck_type = "deck" if has_girders else "slab"
-    add("deck", "Deck" if has_girders else "Slab", deck_type, deck_mask)
-
-    z_sub_top = zsf - 0.02
-    lines: list[tuple[float, float]] = []
-    if has_girders:
-        z_gb = _mode(z[sup_bot], 0.02)
-        gb = sup_bot & (np.abs(z - z_gb) < 0.03)
-        lines = [(a, b) for a, b, c in _runs(t[gb], 0.02, 0.08) if c >= 10]
-        z_sub_top = z_gb - 0.03
-
-    # piers: substructure between the abutment faces
-    sub = (s > s_af1 + 0.05) & (s < s_af2 - 0.05) & (at < hw + 0.3) & (z < z_sub_top)
-    sub &= ~ground & (z > ground_h + 0.02)
-    # a pier stands clear of the abutments: a run of points that reaches into the band
-    # in front of an abutment face is that face (seen a little off, or its footing)
-    piers = [
-        r
-        for r in _runs(s[sub], 0.1, 0.5)
-        if r[2] >= 30 and r[0] > s_af1 + PIER_CLEARANCE_M and r[1] < s_af2 - PIER_CLEARANCE_M
-    ]
-    supports = [0.5 * (a + b) for a, b, _ in piers]
-    span_edges = [s0 - 1.0, *supports, s1 + 1.0]
-
-    if has_girders:
-        band = in_deck_s & in_width & (z >= z_gb - 0.03) & (z < zsf + 0.03) & (lab < 0)
-        seat = band & (nz > 0.85) & (z < z_gb + 0.04)
-        for pi, (a, b, _) in enumerate(piers):
-            add(
-                f"pier-{pi + 1}-cap",
-                f"Pier {pi + 1} cap",
-                "pier_cap",
-                seat & (s >= a - 0.05) & (s <= b + 0.05),
-            )
-        # the abutment back walls face the span at the deck ends
-        back = ((s < s0 + 0.03) & (ns > 0.85)) | ((s > s1 - 0.03) & (ns < -0.85))
-        band &= ~seat & ~back
-        in_line = np.zeros(n, bool)
-        for a, b in lines:
-            in_line |= (t >= a - 0.02) & (t <= b + 0.02)
-        for k in range(len(span_edges) - 1):
-            sk = (s >= span_edges[k]) & (s < span_edges[k + 1])
-            for j, (a, b) in enumerate(lines):
-                m = band & sk & (t >= a - 0.02) & (t <= b + 0.02)
-                add(f"girder-s{k + 1}-g{j + 1}", f"Girder G{j + 1}, span {k + 1}", "girder", m)
-        dia = band & ~in_line & (s >= s0) & (s <= s1)
-        dia &= (t > lines[0][0]) & (t < lines[-1][1])
-        dbot = dia & (nz < -0.85)
-        if dbot.sum() > 20:
-            dia &= z > _mode(z[dbot], 0.02) - 0.02
-        druns = [r for r in _runs(s[dia & (lab < 0)], 0.05, 0.5) if r[2] >= 30]
-        for di, (a, b, _) in enumerate(druns):
-            add(
-                f"diaphragm-{di + 1}", f"Diaphragm {di + 1}", "diaphragm", dia & (s >= a) & (s <= b)
-            )
-
-    for pi, (a, b, _) in enumerate(piers):
-        g = sub & (s >= a - 0.05) & (s <= b + 0.05) & (lab < 0)
-        caps = g & (nz < -0.85) & (z > 0.5 * (fr.z_ground_m + z_sub_top))
-        cap_done = any(e.element_id == f"pier-{pi + 1}-cap" for e in elements)
-        if caps.sum() >= 20:
-            z_cb = _mode(z[caps], 0.02)
-            cap_mask = g & (z >= z_cb - 0.02)
-            if cap_done:
-                ci = next(i for i, e in enumerate(elements) if e.element_id == f"pier-{pi + 1}-cap")
-                lab[cap_mask & (lab < 0)] = ci
-            else:
-                add(f"pier-{pi + 1}-cap", f"Pier {pi + 1} cap", "pier_cap", cap_mask)
-            g = g & (z < z_cb - 0.02)
-        cols = [r for r in _runs(t[g], 0.05, 0.3) if r[2] >= 20]
-        occ = sum(r[1] - r[0] for r in cols) / max(1e-6, cols[-1][1] - cols[0][0]) if cols else 0
-        wide = occ > 0.7 and (cols[-1][1] - cols[0][0]) > 3 * max(b - a, 0.3)
-        if wide:
-            add(f"pier-{pi + 1}-wall", f"Pier {pi + 1} wall", "pier_wall", g)
-        else:
-            for cj, (ta, tb, _) in enumerate(cols):
-                add(
-                    f"pier-{pi + 1}-column-{cj + 1}",
-                    f"Pier {pi + 1} column {cj + 1}",
-                    "column",
-                    g & (t >= ta - 0.02) & (t <= tb + 0.02),
-                )
-
-    not_ground = ~ground
-    abut_w = at <= hw + 0.15
-    add(
-        "abutment-1",
-        "Abutment 1",
-        "abutment",
-        not_ground & abut_w & (s >= s_ab1 - 0.03) & (s <= s_af1 + 0.03) & (z <= zt + 0.1),
-    )
-    add(
-        "abutment-2",
-        "Abutment 2",
-        "abutment",
-        not_ground & abut_w & (s <= s_ab2 + 0.03) & (s >= s_af2 - 0.03) & (z <= zt + 0.1),
-    )
-    wall_like = (np.abs(nz) < 0.4) | ((nz > 0.85) & (z > zt + 0.3)) | (np.abs(ns) > 0.5)
-    for wi, runs_w in ((1, wing1), (2, wing2)):
-        if runs_w:
-            a, b = (runs_w[-1][0], runs_w[-1][1]) if wi == 1 else (runs_w[0][0], runs_w[0][1])
-            m = not_ground & wall_like & abut_w & (s >= a - 0.05) & (s <= b + 0.05)
-            add(f"wingwall-{wi}", f"Wing walls, abutment {wi}", "wingwall", m)
-
-    # leftovers inside the bridge envelope take their nearest labelled neighbour
-    lo_s = wing1[-1][0] if wing1 else s_ab1
-    hi_s = wing2[0][1] if wing2 else s_ab2
-    road_like = (nz > 0.85) & (np.abs(z - zt) < 0.15) & ((s < s0) | (s > s1))
-    env = (lab < 0) & ~ground & ~road_like & (at < hw + 0.15) & (s > lo_s) & (s < hi_s)
-    if env.any() and (lab >= 0).any():
-        from scipy.spatial import cKDTree
-
-        have = np.flatnonzero(lab >= 0)
-        dist, j = cKDTree(xyz[have]).query(xyz[env], k=1, distance_upper_bound=0.15)
-        hit = np.isfinite(dist)
-        idx = np.flatnonzero(env)[hit]
-        lab[idx] = lab[have[j[hit]]]
-
-    cls = np.full(n, CLASS_UNCLASSIFIED, np.uint8)
-    cls[ground] = CLASS_GROUND
-    road = (lab < 0) & (nz > 0.85) & (np.abs(z - zt) < 0.15)
-    cls[road] = CLASS_ROAD
-    veg = (lab < 0) & ~ground & ~road & (z > ground_h + 0.3)
-    cls[veg] = CLASS_VEGETATION
-    cls[lab >= 0] = 17
-    return lab, cls, elements, fr
+    p = _points(xyz, normals, fr)
+    labels = _Labels(np.full(len(xyz), -1, np.int32), [])
+    ends = _abutment_ends(p, fr)
+    gir = _label_deck(p, fr, labels, ends)
+    sub, piers = _find_piers(p, fr, ends, gir.z_sub_top)
+    if gir.has_girders:
+        _label_girders(p, fr, labels, gir, piers)
+    _label_piers(p, fr, labels, sub, piers, gir.z_sub_top)
+    _label_abutments(p, fr, labels, ends)
+    _fill_envelope(p, fr, labels, ends)
+    cls = _class_codes(p, fr, labels.lab)
+    return labels.lab, cls, labels.elements, fr

@@ -63,6 +63,180 @@ def _fmt(x: float | None, unit: str = "m", digits: int = 2) -> str:
     return "n/a" if x is None else f"{x:.{digits}f} {unit}"
 
 
+def _check_registered(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``registered_images``: the share of the images in the kept model."""
+    frac = result.registered_fraction
+    left = {}
+    for item in result.left_out:
+        left[item.reason] = left.get(item.reason, 0) + 1
+    reg_meta = {
+        "registered": result.n_registered,
+        "images": result.n_images,
+        "registered_pct": round(100 * frac, 1),
+        "models": list(result.model_sizes),
+        "left_out_by_reason": left,
+    }
+    text = f"{result.n_registered} of {result.n_images} images registered ({100 * frac:.1f} %)"
+    if result.n_models > 1:
+        text += f"; the images split into {result.n_models} models, the largest is kept"
+    if frac < th.error_registered_fraction:
+        return CheckOutcome(
+            "registered_images",
+            False,
+            "ERROR",
+            f"{text}: below {100 * th.error_registered_fraction:.0f} %; "
+            "the model misses parts of the structure. Check overlap and image quality.",
+            reg_meta,
+        )
+    if frac < th.warn_registered_fraction:
+        return CheckOutcome(
+            "registered_images",
+            False,
+            "WARN",
+            f"{text}: below {100 * th.warn_registered_fraction:.0f} %.",
+            reg_meta,
+        )
+    return CheckOutcome("registered_images", True, "ERROR", text, reg_meta)
+
+
+def _check_georeferenced(result: SparseResult) -> CheckOutcome:
+    """``georeferenced``: whether the model was put into a projected CRS."""
+    geo_meta = {
+        "georeferenced": result.georeferenced,
+        "method": result.georeference_method,
+        "epsg": result.epsg,
+        "scale": result.scale,
+        "images_with_gps": result.n_images_with_gps,
+        "gcps_used": result.gcp_n_used,
+    }
+    if result.georeferenced:
+        return CheckOutcome(
+            "georeferenced",
+            True,
+            "ERROR",
+            f"georeferenced in EPSG:{result.epsg} from {result.georeference_method}",
+            geo_meta,
+        )
+    return CheckOutcome("georeferenced", False, "ERROR", result.message, geo_meta)
+
+
+def _check_gps(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``gps_residual``: camera centres against their GPS fixes (metres)."""
+    gps_meta = {
+        "rms_horizontal_m": result.gps_rms_horizontal_m,
+        "rms_vertical_m": result.gps_rms_vertical_m,
+        "used": result.gps_n_used,
+        "outliers": result.gps_n_outliers,
+    }
+    if result.gps_rms_horizontal_m is None:
+        return CheckOutcome("gps_residual", True, "WARN", "no GPS residual (no GPS used)", gps_meta)
+    n_all = result.gps_n_used + result.gps_n_outliers
+    outlier_frac = result.gps_n_outliers / n_all if n_all else 0.0
+    problems = []
+    if result.gps_rms_horizontal_m > th.warn_gps_rms_horizontal_m:
+        problems.append(
+            f"horizontal RMS {_fmt(result.gps_rms_horizontal_m)} > "
+            f"{th.warn_gps_rms_horizontal_m:g} m (consumer GPS noise is 1-3 m)"
+        )
+    if (result.gps_rms_vertical_m or 0.0) > th.warn_gps_rms_vertical_m:
+        problems.append(
+            f"vertical RMS {_fmt(result.gps_rms_vertical_m)} > {th.warn_gps_rms_vertical_m:g} m"
+        )
+    if outlier_frac > th.warn_gps_outlier_fraction:
+        problems.append(f"{result.gps_n_outliers} of {n_all} GPS positions are outliers")
+    desc = (
+        f"GPS residual RMS horizontal {_fmt(result.gps_rms_horizontal_m)}, vertical "
+        f"{_fmt(result.gps_rms_vertical_m)}, {result.gps_n_outliers} outliers"
+    )
+    severity: Severity = "WARN"
+    if outlier_frac > th.error_gps_outlier_fraction:
+        severity = "ERROR"
+        desc += (
+            f": the model disagrees with the GPS for {result.gps_n_outliers} of {n_all} "
+            "images; the reconstruction is probably wrong (repetitive structure matched "
+            "to the wrong place) or the GPS is broken. Inspect cameras_over_gps.png; "
+            "add GCPs or refly with more overlap."
+        )
+    elif problems:
+        desc += ": " + "; ".join(problems) + ". Check the GPS fixes or add GCPs."
+    return CheckOutcome("gps_residual", not problems, severity, desc, gps_meta)
+
+
+def _check_gcp(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``gcp_residual``: ground control points against the model (metres)."""
+    gcp_meta = {
+        "given": result.gcp_n_given,
+        "used": result.gcp_n_used,
+        "rms_horizontal_m": result.gcp_rms_horizontal_m,
+        "rms_vertical_m": result.gcp_rms_vertical_m,
+        "max_check_error_m": result.gcp_max_check_error_m,
+    }
+    if result.gcp_n_given == 0:
+        return CheckOutcome("gcp_residual", True, "WARN", "no ground control points", gcp_meta)
+    worst = max(
+        (v for v in (result.gcp_rms_horizontal_m, result.gcp_rms_vertical_m) if v is not None),
+        default=None,
+    )
+    problems = []
+    if result.gcp_n_used < result.gcp_n_given:
+        problems.append(
+            f"{result.gcp_n_given - result.gcp_n_used} of {result.gcp_n_given} GCPs could "
+            "not be triangulated (see georeference.json)"
+        )
+    if worst is not None and worst > th.warn_gcp_rms_m:
+        problems.append(f"GCP residual RMS {_fmt(worst, digits=3)} > {th.warn_gcp_rms_m:g} m")
+    desc = (
+        f"{result.gcp_n_used} GCPs used, residual RMS horizontal "
+        f"{_fmt(result.gcp_rms_horizontal_m, digits=3)}, vertical "
+        f"{_fmt(result.gcp_rms_vertical_m, digits=3)}, worst check-point error "
+        f"{_fmt(result.gcp_max_check_error_m, digits=3)}"
+    )
+    if problems:
+        desc += ": " + "; ".join(problems) + ". Check the GCP clicks and coordinates."
+    return CheckOutcome("gcp_residual", not problems, "WARN", desc, gcp_meta)
+
+
+def _check_control_geometry(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``control_geometry``: whether the control's spread pins the roll (metres, degrees)."""
+    spread = result.control_spread_m
+    tilt = result.tilt_uncertainty_deg
+    geom_meta = {
+        "control_spread_m": list(spread) if spread else None,
+        "tilt_uncertainty_deg": tilt,
+        "levelled_with_gimbal": bool((result.levelling or {}).get("applied")),
+    }
+    if not result.georeferenced or spread is None or tilt is None:
+        return CheckOutcome("control_geometry", True, "WARN", "no control to judge", geom_meta)
+    if tilt > th.warn_tilt_uncertainty_deg:
+        kind = "GCPs" if result.gcp_n_used >= 3 else "GPS positions"
+        return CheckOutcome(
+            "control_geometry",
+            False,
+            "WARN",
+            f"the {kind} lie nearly on a line (spread {spread[0]:.1f} m along it, "
+            f"{spread[1]:.1f} m across): the model's roll about that line is uncertain by "
+            f"about {tilt:.1f} deg (1 sigma). Fly a second pass at another height or offset, "
+            "or add GCPs away from the line.",
+            geom_meta,
+        )
+    lev = result.levelling or {}
+    levelled = (
+        f" (levelled with the gimbal angles of {lev.get('n_used')} photos: turned by "
+        f"{lev.get('correction_deg', 0.0):.2f} deg; GPS alone "
+        f"{lev.get('gps_tilt_uncertainty_deg', 0.0):.2f} deg)"
+        if lev.get("applied")
+        else ""
+    )
+    return CheckOutcome(
+        "control_geometry",
+        True,
+        "WARN",
+        f"control spread {spread[0]:.1f} x {spread[1]:.1f} x {spread[2]:.1f} m, "
+        f"roll uncertainty {tilt:.2f} deg{levelled}",
+        geom_meta,
+    )
+
+
 def assess(
     result: SparseResult, thresholds: CheckThresholds = CheckThresholds()
 ) -> list[CheckOutcome]:
@@ -79,181 +253,10 @@ def assess(
         roll about it is uncertain by more than 1 deg).
     """
     th = thresholds
-    out: list[CheckOutcome] = []
-
-    frac = result.registered_fraction
-    left = {}
-    for item in result.left_out:
-        left[item.reason] = left.get(item.reason, 0) + 1
-    reg_meta = {
-        "registered": result.n_registered,
-        "images": result.n_images,
-        "registered_pct": round(100 * frac, 1),
-        "models": list(result.model_sizes),
-        "left_out_by_reason": left,
-    }
-    text = f"{result.n_registered} of {result.n_images} images registered ({100 * frac:.1f} %)"
-    if result.n_models > 1:
-        text += f"; the images split into {result.n_models} models, the largest is kept"
-    if frac < th.error_registered_fraction:
-        out.append(
-            CheckOutcome(
-                "registered_images",
-                False,
-                "ERROR",
-                f"{text}: below {100 * th.error_registered_fraction:.0f} %; "
-                "the model misses parts of the structure. Check overlap and image quality.",
-                reg_meta,
-            )
-        )
-    elif frac < th.warn_registered_fraction:
-        out.append(
-            CheckOutcome(
-                "registered_images",
-                False,
-                "WARN",
-                f"{text}: below {100 * th.warn_registered_fraction:.0f} %.",
-                reg_meta,
-            )
-        )
-    else:
-        out.append(CheckOutcome("registered_images", True, "ERROR", text, reg_meta))
-
-    geo_meta = {
-        "georeferenced": result.georeferenced,
-        "method": result.georeference_method,
-        "epsg": result.epsg,
-        "scale": result.scale,
-        "images_with_gps": result.n_images_with_gps,
-        "gcps_used": result.gcp_n_used,
-    }
-    if result.georeferenced:
-        out.append(
-            CheckOutcome(
-                "georeferenced",
-                True,
-                "ERROR",
-                f"georeferenced in EPSG:{result.epsg} from {result.georeference_method}",
-                geo_meta,
-            )
-        )
-    else:
-        out.append(CheckOutcome("georeferenced", False, "ERROR", result.message, geo_meta))
-
-    gps_meta = {
-        "rms_horizontal_m": result.gps_rms_horizontal_m,
-        "rms_vertical_m": result.gps_rms_vertical_m,
-        "used": result.gps_n_used,
-        "outliers": result.gps_n_outliers,
-    }
-    if result.gps_rms_horizontal_m is None:
-        out.append(
-            CheckOutcome("gps_residual", True, "WARN", "no GPS residual (no GPS used)", gps_meta)
-        )
-    else:
-        n_all = result.gps_n_used + result.gps_n_outliers
-        outlier_frac = result.gps_n_outliers / n_all if n_all else 0.0
-        problems = []
-        if result.gps_rms_horizontal_m > th.warn_gps_rms_horizontal_m:
-            problems.append(
-                f"horizontal RMS {_fmt(result.gps_rms_horizontal_m)} > "
-                f"{th.warn_gps_rms_horizontal_m:g} m (consumer GPS noise is 1-3 m)"
-            )
-        if (result.gps_rms_vertical_m or 0.0) > th.warn_gps_rms_vertical_m:
-            problems.append(
-                f"vertical RMS {_fmt(result.gps_rms_vertical_m)} > {th.warn_gps_rms_vertical_m:g} m"
-            )
-        if outlier_frac > th.warn_gps_outlier_fraction:
-            problems.append(f"{result.gps_n_outliers} of {n_all} GPS positions are outliers")
-        desc = (
-            f"GPS residual RMS horizontal {_fmt(result.gps_rms_horizontal_m)}, vertical "
-            f"{_fmt(result.gps_rms_vertical_m)}, {result.gps_n_outliers} outliers"
-        )
-        severity: Severity = "WARN"
-        if outlier_frac > th.error_gps_outlier_fraction:
-            severity = "ERROR"
-            desc += (
-                f": the model disagrees with the GPS for {result.gps_n_outliers} of {n_all} "
-                "images; the reconstruction is probably wrong (repetitive structure matched "
-                "to the wrong place) or the GPS is broken. Inspect cameras_over_gps.png; "
-                "add GCPs or refly with more overlap."
-            )
-        elif problems:
-            desc += ": " + "; ".join(problems) + ". Check the GPS fixes or add GCPs."
-        out.append(CheckOutcome("gps_residual", not problems, severity, desc, gps_meta))
-
-    gcp_meta = {
-        "given": result.gcp_n_given,
-        "used": result.gcp_n_used,
-        "rms_horizontal_m": result.gcp_rms_horizontal_m,
-        "rms_vertical_m": result.gcp_rms_vertical_m,
-        "max_check_error_m": result.gcp_max_check_error_m,
-    }
-    if result.gcp_n_given == 0:
-        out.append(CheckOutcome("gcp_residual", True, "WARN", "no ground control points", gcp_meta))
-    else:
-        worst = max(
-            (v for v in (result.gcp_rms_horizontal_m, result.gcp_rms_vertical_m) if v is not None),
-            default=None,
-        )
-        problems = []
-        if result.gcp_n_used < result.gcp_n_given:
-            problems.append(
-                f"{result.gcp_n_given - result.gcp_n_used} of {result.gcp_n_given} GCPs could "
-                "not be triangulated (see georeference.json)"
-            )
-        if worst is not None and worst > th.warn_gcp_rms_m:
-            problems.append(f"GCP residual RMS {_fmt(worst, digits=3)} > {th.warn_gcp_rms_m:g} m")
-        desc = (
-            f"{result.gcp_n_used} GCPs used, residual RMS horizontal "
-            f"{_fmt(result.gcp_rms_horizontal_m, digits=3)}, vertical "
-            f"{_fmt(result.gcp_rms_vertical_m, digits=3)}, worst check-point error "
-            f"{_fmt(result.gcp_max_check_error_m, digits=3)}"
-        )
-        if problems:
-            desc += ": " + "; ".join(problems) + ". Check the GCP clicks and coordinates."
-        out.append(CheckOutcome("gcp_residual", not problems, "WARN", desc, gcp_meta))
-
-    spread = result.control_spread_m
-    tilt = result.tilt_uncertainty_deg
-    geom_meta = {
-        "control_spread_m": list(spread) if spread else None,
-        "tilt_uncertainty_deg": tilt,
-        "levelled_with_gimbal": bool((result.levelling or {}).get("applied")),
-    }
-    if not result.georeferenced or spread is None or tilt is None:
-        out.append(CheckOutcome("control_geometry", True, "WARN", "no control to judge", geom_meta))
-    elif tilt > th.warn_tilt_uncertainty_deg:
-        kind = "GCPs" if result.gcp_n_used >= 3 else "GPS positions"
-        out.append(
-            CheckOutcome(
-                "control_geometry",
-                False,
-                "WARN",
-                f"the {kind} lie nearly on a line (spread {spread[0]:.1f} m along it, "
-                f"{spread[1]:.1f} m across): the model's roll about that line is uncertain by "
-                f"about {tilt:.1f} deg (1 sigma). Fly a second pass at another height or offset, "
-                "or add GCPs away from the line.",
-                geom_meta,
-            )
-        )
-    else:
-        lev = result.levelling or {}
-        levelled = (
-            f" (levelled with the gimbal angles of {lev.get('n_used')} photos: turned by "
-            f"{lev.get('correction_deg', 0.0):.2f} deg; GPS alone "
-            f"{lev.get('gps_tilt_uncertainty_deg', 0.0):.2f} deg)"
-            if lev.get("applied")
-            else ""
-        )
-        out.append(
-            CheckOutcome(
-                "control_geometry",
-                True,
-                "WARN",
-                f"control spread {spread[0]:.1f} x {spread[1]:.1f} x {spread[2]:.1f} m, "
-                f"roll uncertainty {tilt:.2f} deg{levelled}",
-                geom_meta,
-            )
-        )
-    return out
+    return [
+        _check_registered(result, th),
+        _check_georeferenced(result),
+        _check_gps(result, th),
+        _check_gcp(result, th),
+        _check_control_geometry(result, th),
+    ]

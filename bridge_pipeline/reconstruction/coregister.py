@@ -432,48 +432,30 @@ def rotation_angle_deg(rotation: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def estimate_coregistration(
-    current: SparseModel,
-    previous: SparseModel,
-    config: CoregisterConfig = SPARSE_PRESETS["default"].coregistration,
-    *,
-    previous_key: str | None = None,
-    seed: int = 0,
-) -> Coregistration:
-    """Estimate the similarity that puts ``current`` onto ``previous`` (nothing written).
-
-    Both models must be georeferenced in the same EPSG code and their stage folders must
-    hold ``database.db``. The result is in the current model's local frame; ``valid``
-    says whether it passed the validity tests (``reason`` / ``failed_checks`` say why
-    not). ``applied`` is always False here.
-    """
-    t0 = time.perf_counter()
-    label = previous_key or str(previous.stage_dir)
-    cur_geo, prev_geo = current.georeference, previous.georeference
+def _frame_mismatch(cur_geo: Georeference, prev_geo: Georeference) -> str | None:
+    """Why the two models cannot be compared (None when both share one georeferenced CRS)."""
     for which, geo in (("current", cur_geo), ("previous", prev_geo)):
         if not geo.georeferenced or geo.origin_crs_m is None:
-            return _not_done(f"the {which} model is not georeferenced ({geo.message})", label)
+            return f"the {which} model is not georeferenced ({geo.message})"
     if cur_geo.epsg != prev_geo.epsg:
-        return _not_done(
+        return (
             f"the two inspections are in different CRSs (EPSG:{cur_geo.epsg} and "
-            f"EPSG:{prev_geo.epsg}); give both flights the same epsg in flight.json",
-            label,
+            f"EPSG:{prev_geo.epsg}); give both flights the same epsg in flight.json"
         )
-    # the previous model's local frame, expressed in the current one (origins differ)
-    offset = np.asarray(prev_geo.origin_crs_m, float) - np.asarray(cur_geo.origin_crs_m, float)
-    try:
-        feat_a, pts_a = read_image_features(
-            current.reconstruction, current.stage_dir / DATABASE_FILE
-        )
-        feat_b, pts_b = read_image_features(
-            previous.reconstruction, previous.stage_dir / DATABASE_FILE, shift_m=offset
-        )
-    except (FileNotFoundError, sqlite3.DatabaseError) as exc:
-        return _not_done(f"cannot read the features of both inspections: {exc}", label)
-    t_read = time.perf_counter() - t0
+    return None
 
-    pairs = candidate_pairs(feat_a, feat_b, config)
-    t = time.perf_counter()
+
+def _match_candidates(
+    feat_a: Mapping[str, ImageFeatures],
+    feat_b: Mapping[str, ImageFeatures],
+    pairs: list[tuple[str, str]],
+    config: CoregisterConfig,
+) -> tuple[dict[tuple[int, int], set[int]], int]:
+    """Match every candidate pair.
+
+    Returns ``(current point3D id, previous point3D id) -> indices of the pairs that
+    link them``, and the number of pairs with at least one verified match.
+    """
     corr: dict[tuple[int, int], set[int]] = {}
     n_matched = 0
     for k, (na, nb) in enumerate(pairs):
@@ -486,31 +468,38 @@ def estimate_coregistration(
             corr.setdefault(key, set()).add(k)
         if (k + 1) % 50 == 0:
             log.info("coregister: matched %d of %d image pairs", k + 1, len(pairs))
-    t_match = time.perf_counter() - t
-    keys = sorted(corr)
-    src = np.array([pts_a[a] for a, _ in keys]).reshape(-1, 3)
-    tgt = np.array([pts_b[b] for _, b in keys]).reshape(-1, 3)
-    sim, inl = _robust_similarity(src, tgt, max_error_m=config.max_error_m, seed=seed)
-    timings = {
-        "read_s": round(t_read, 3),
-        "match_s": round(t_match, 3),
-        "total_s": round(time.perf_counter() - t0, 3),
-    }
-    base = {
-        "n_candidate_pairs": len(pairs),
-        "n_pairs_matched": n_matched,
-        "n_correspondences": len(keys),
-        "timings_s": timings,
-    }
-    if sim is None:
-        return _not_done(
-            f"no similarity found: {len(keys)} 3-D correspondences from {n_matched} of "
-            f"{len(pairs)} image pairs (the two flights share too little of the structure, "
-            "or it changed; fly the same passes as the previous inspection)",
-            label,
-            **base,
-        )
-    per_pair = np.zeros(len(pairs), dtype=int)
+    return corr, n_matched
+
+
+@dataclasses.dataclass(frozen=True)
+class _FitFigures:
+    """What the validity tests judge of a fitted correction (current local frame, metres)."""
+
+    n_used: int  # image pairs with >= min_pair_inliers inliers
+    n_inliers: int
+    res: np.ndarray  # (n_inliers,) 3-D residuals of the inliers after the fit
+    rms: float  # NaN without inliers
+    spread: tuple[float, float, float]  # of the inlier points, principal axes
+    cam_spread: float  # of the current camera centres, along their long axis
+    n_img: int  # current images observing an inlier
+    shift: np.ndarray  # (3,) move of the current camera centroid
+    rot: float  # rotation angle of the correction, degrees
+    tilt: float  # tilt of the vertical by the correction, degrees
+
+
+def _fit_figures(
+    sim: Similarity,
+    inl: np.ndarray,
+    keys: list[tuple[int, int]],
+    corr: dict[tuple[int, int], set[int]],
+    src: np.ndarray,
+    tgt: np.ndarray,
+    feat_a: Mapping[str, ImageFeatures],
+    n_pairs: int,
+    config: CoregisterConfig,
+) -> _FitFigures:
+    """Residuals, spreads and size of the correction ``sim`` with inliers ``inl``."""
+    per_pair = np.zeros(n_pairs, dtype=int)
     for key, ok in zip(keys, inl, strict=True):
         if ok:
             for k in corr[key]:
@@ -527,9 +516,26 @@ def estimate_coregistration(
     shift = sim.apply(centroid) - centroid
     rot = rotation_angle_deg(sim.rotation)
     tilt = float(np.degrees(np.arccos(np.clip(sim.rotation[2, 2], -1.0, 1.0))))
+    return _FitFigures(
+        n_used=n_used,
+        n_inliers=int(inl.sum()),
+        res=res,
+        rms=rms,
+        spread=spread,
+        cam_spread=cam_spread,
+        n_img=n_img,
+        shift=shift,
+        rot=rot,
+        tilt=tilt,
+    )
 
+
+def _failed_checks(fig: _FitFigures, sim: Similarity, config: CoregisterConfig) -> list[str]:
+    """Each validity test the fitted correction fails, in words."""
     failed = []
-    n_inl = int(inl.sum())
+    n_inl = fig.n_inliers
+    n_used = fig.n_used
+    spread, cam_spread, rms, shift, rot = fig.spread, fig.cam_spread, fig.rms, fig.shift, fig.rot
     if n_inl < config.min_inliers:
         failed.append(f"{n_inl} inliers < {config.min_inliers}")
     if n_used < config.min_pairs:
@@ -554,6 +560,72 @@ def estimate_coregistration(
         )
     if rot > config.max_rotation_deg:
         failed.append(f"rotation {rot:.2f} deg > {config.max_rotation_deg:g} deg")
+    return failed
+
+
+def estimate_coregistration(
+    current: SparseModel,
+    previous: SparseModel,
+    config: CoregisterConfig = SPARSE_PRESETS["default"].coregistration,
+    *,
+    previous_key: str | None = None,
+    seed: int = 0,
+) -> Coregistration:
+    """Estimate the similarity that puts ``current`` onto ``previous`` (nothing written).
+
+    Both models must be georeferenced in the same EPSG code and their stage folders must
+    hold ``database.db``. The result is in the current model's local frame; ``valid``
+    says whether it passed the validity tests (``reason`` / ``failed_checks`` say why
+    not). ``applied`` is always False here.
+    """
+    t0 = time.perf_counter()
+    label = previous_key or str(previous.stage_dir)
+    cur_geo, prev_geo = current.georeference, previous.georeference
+    mismatch = _frame_mismatch(cur_geo, prev_geo)
+    if mismatch is not None:
+        return _not_done(mismatch, label)
+    # the previous model's local frame, expressed in the current one (origins differ)
+    offset = np.asarray(prev_geo.origin_crs_m, float) - np.asarray(cur_geo.origin_crs_m, float)
+    try:
+        feat_a, pts_a = read_image_features(
+            current.reconstruction, current.stage_dir / DATABASE_FILE
+        )
+        feat_b, pts_b = read_image_features(
+            previous.reconstruction, previous.stage_dir / DATABASE_FILE, shift_m=offset
+        )
+    except (FileNotFoundError, sqlite3.DatabaseError) as exc:
+        return _not_done(f"cannot read the features of both inspections: {exc}", label)
+    t_read = time.perf_counter() - t0
+
+    pairs = candidate_pairs(feat_a, feat_b, config)
+    t = time.perf_counter()
+    corr, n_matched = _match_candidates(feat_a, feat_b, pairs, config)
+    t_match = time.perf_counter() - t
+    keys = sorted(corr)
+    src = np.array([pts_a[a] for a, _ in keys]).reshape(-1, 3)
+    tgt = np.array([pts_b[b] for _, b in keys]).reshape(-1, 3)
+    sim, inl = _robust_similarity(src, tgt, max_error_m=config.max_error_m, seed=seed)
+    timings = {
+        "read_s": round(t_read, 3),
+        "match_s": round(t_match, 3),
+        "total_s": round(time.perf_counter() - t0, 3),
+    }
+    base = {
+        "n_candidate_pairs": len(pairs),
+        "n_pairs_matched": n_matched,
+        "n_correspondences": len(keys),
+        "timings_s": timings,
+    }
+    if sim is None:
+        return _not_done(
+            f"no similarity found: {len(keys)} 3-D correspondences from {n_matched} of "
+            f"{len(pairs)} image pairs (the two flights share too little of the structure, "
+            "or it changed; fly the same passes as the previous inspection)",
+            label,
+            **base,
+        )
+    fig = _fit_figures(sim, inl, keys, corr, src, tgt, feat_a, len(pairs), config)
+    failed = _failed_checks(fig, sim, config)
     timings["total_s"] = round(time.perf_counter() - t0, 3)
     reason = ""
     if failed:
@@ -562,23 +634,24 @@ def estimate_coregistration(
             + "; ".join(failed)
             + "): the GPS georeference is kept"
         )
+    res, shift = fig.res, fig.shift
     return Coregistration(
         applied=False,
         valid=not failed,
         reason=reason,
         previous=label,
-        n_pairs_used=n_used,
-        n_inliers=n_inl,
-        residual_rms_m=rms,
+        n_pairs_used=fig.n_used,
+        n_inliers=fig.n_inliers,
+        residual_rms_m=fig.rms,
         residual_median_m=float(np.median(res)) if len(res) else None,
-        inlier_spread_m=spread,
-        camera_spread_m=cam_spread,
-        images_with_inliers=int(n_img),
+        inlier_spread_m=fig.spread,
+        camera_spread_m=fig.cam_spread,
+        images_with_inliers=int(fig.n_img),
         correction=sim,
         shift_m=(float(shift[0]), float(shift[1]), float(shift[2])),
         scale=float(sim.scale),
-        rotation_deg=rot,
-        tilt_deg=tilt,
+        rotation_deg=fig.rot,
+        tilt_deg=fig.tilt,
         failed_checks=tuple(failed),
         **base,
     )

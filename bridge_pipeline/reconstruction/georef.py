@@ -278,6 +278,154 @@ def gls_refit(
     return Similarity(*fitted)
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Control:
+    """The control of one :func:`fit_control` call and its least-squares solve.
+
+    ``cam`` (n, 3) SfM frame against ``gps`` (n, 3) local frame, metres; ``gcp_s`` (m, 3)
+    SfM frame against ``gcp_t`` (m, 3) local frame, metres. ``gps_w`` (n,) holds the
+    per-fix GPS weights (1 / m^2), lowered in place by the reweighting; ``w_gcp`` is the
+    weight of every GCP (1 / m^2).
+    """
+
+    cam: np.ndarray
+    gps: np.ndarray
+    gcp_s: np.ndarray
+    gcp_t: np.ndarray
+    gps_w: np.ndarray
+    w_gcp: float
+
+    def solve(self, use_gps: np.ndarray, use_gcp: np.ndarray) -> Similarity:
+        """Weighted similarity ``local_from_sfm`` from the selected fixes and GCPs."""
+        src = np.vstack([self.cam[use_gps], self.gcp_s[use_gcp]])
+        tgt = np.vstack([self.gps[use_gps], self.gcp_t[use_gcp]])
+        w = np.concatenate([self.gps_w[use_gps], np.full(use_gcp.sum(), self.w_gcp)])
+        return weighted_similarity(src, tgt, w)
+
+
+def _failed_fit(inliers: np.ndarray, n: int, m: int, msg: str) -> ControlFit:
+    """A :class:`ControlFit` without similarity (NaN residuals), saying why."""
+    return ControlFit(
+        local_from_sfm=None,
+        method="none",
+        gps_inliers=inliers,
+        gps_residuals_local=np.full((n, 3), np.nan),
+        gcp_residuals_local=np.full((m, 3), np.nan),
+        gcp_loo_error_m=np.full(m, np.nan),
+        spread_m=(0.0, 0.0, 0.0),
+        message=msg,
+    )
+
+
+def _initial_gps_inliers(
+    cam: np.ndarray,
+    gps: np.ndarray,
+    initial: Similarity | None,
+    ransac_max_error_m: float,
+    seed: int,
+    notes: list[str],
+) -> np.ndarray:
+    """GPS fixes (n,) within ``ransac_max_error_m`` (metres) of the robust first estimate.
+
+    All False (with a note appended to ``notes``) when fewer than 3 agree or fewer than
+    3 fixes are given.
+    """
+    n = len(cam)
+    inliers = np.zeros(n, dtype=bool)
+    if n >= 3:
+        if initial is None:
+            opts = pycolmap.RANSACOptions()
+            opts.max_error = float(ransac_max_error_m)
+            opts.random_seed = int(seed)
+            est = pycolmap.estimate_sim3d_robust(cam, gps, opts)
+            initial = Similarity.from_pycolmap(est["tgt_from_src"]) if est else None
+        if initial is not None:
+            err = np.linalg.norm(initial.apply(cam) - gps, axis=1)
+            inliers = err <= ransac_max_error_m
+        if inliers.sum() < 3:
+            notes.append(
+                f"the GPS positions of the {n} registered images with GPS do not fit the model "
+                f"within {ransac_max_error_m:g} m (fewer than 3 agree)"
+            )
+            inliers[:] = False
+    elif n > 0:
+        notes.append(f"only {n} registered image(s) have GPS (3 needed for GPS alone)")
+    return inliers
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Refined:
+    """The refined fit: ``sim`` is None (and ``error`` says why) when it failed."""
+
+    sim: Similarity | None
+    inliers: np.ndarray
+    gps_covariance: GpsCovariance | None
+    error: str = ""
+
+
+def _refine_fit(
+    ctrl: _Control,
+    inliers: np.ndarray,
+    all_gcp: np.ndarray,
+    *,
+    w_gps: float,
+    ransac_max_error_m: float,
+    gps_covariance: GpsCovariance | None,
+) -> _Refined:
+    """Weighted least squares, GPS inliers re-selected once, reweighted, maybe GLS."""
+    n, m = len(ctrl.cam), len(ctrl.gcp_s)
+    cam, gps = ctrl.cam, ctrl.gps
+    try:
+        sim = ctrl.solve(inliers, all_gcp)
+        if n >= 3 and inliers.any():  # re-select GPS inliers with the refined fit, once
+            err = np.linalg.norm(sim.apply(cam) - gps, axis=1)
+            new_inliers = err <= ransac_max_error_m
+            if new_inliers.sum() >= 3 and not np.array_equal(new_inliers, inliers):
+                inliers = new_inliers
+                sim = ctrl.solve(inliers, all_gcp)
+        if inliers.sum() >= _IRLS_MIN_FIXES:
+            sim = _reweight_gps(sim, cam, gps, inliers, ctrl.gps_w, w_gps, ctrl.solve, all_gcp)
+        if inliers.sum() < _IRLS_MIN_FIXES or m:  # GCPs decide, or too few fixes
+            gps_covariance = None
+        if gps_covariance is not None:
+            sim = gls_refit(sim, cam[inliers], gps[inliers], gps_covariance.subset(inliers))
+    except ValueError as exc:
+        return _Refined(
+            None, inliers, None, f"the control points cannot determine a similarity: {exc}"
+        )
+    return _Refined(sim, inliers, gps_covariance)
+
+
+def _gcp_loo_errors(ctrl: _Control, inliers: np.ndarray, all_gcp: np.ndarray) -> np.ndarray:
+    """3-D error (metres) of each GCP under the fit made without it (NaN where undefined)."""
+    m = len(ctrl.gcp_s)
+    loo = np.full(m, np.nan)
+    for j in range(m):
+        keep = all_gcp.copy()
+        keep[j] = False
+        if inliers.sum() + keep.sum() >= 3 and (inliers.any() or keep.sum() >= 3):
+            with contextlib.suppress(ValueError):
+                loo[j] = float(
+                    np.linalg.norm(ctrl.solve(inliers, keep).apply(ctrl.gcp_s[j]) - ctrl.gcp_t[j])
+                )
+    return loo
+
+
+def _judging_control(
+    ctrl: _Control, sim: Similarity, inliers: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Control positions that decide the fit (local frame, m) and their residuals (m).
+
+    The GCPs alone with three or more of them, else the GPS inliers and the GCPs.
+    """
+    cam, gps, gcp_s, gcp_t = ctrl.cam, ctrl.gps, ctrl.gcp_s, ctrl.gcp_t
+    if len(gcp_s) >= 3:
+        return gcp_t, sim.apply(gcp_s) - gcp_t
+    ctrl_xyz = np.vstack([gps[inliers], gcp_t])
+    res = np.vstack([sim.apply(cam[inliers]) - gps[inliers], sim.apply(gcp_s) - gcp_t])
+    return ctrl_xyz, res
+
+
 def fit_control(
     cam_xyz_sfm: np.ndarray,
     gps_xyz_local: np.ndarray,
@@ -324,99 +472,46 @@ def fit_control(
     n, m = len(cam), len(gcp_s)
     if len(gps) != n or len(gcp_t) != m:
         raise ValueError("control arrays do not correspond (lengths differ)")
-    inliers = np.zeros(n, dtype=bool)
-    nan_n, nan_m = np.full((n, 3), np.nan), np.full((m, 3), np.nan)
-
-    def failed(msg: str) -> ControlFit:
-        return ControlFit(
-            local_from_sfm=None,
-            method="none",
-            gps_inliers=inliers,
-            gps_residuals_local=nan_n,
-            gcp_residuals_local=nan_m,
-            gcp_loo_error_m=np.full(m, np.nan),
-            spread_m=(0.0, 0.0, 0.0),
-            message=msg,
-        )
 
     w_gps, w_gcp = 1.0 / gps_sigma_m**2, 1.0 / gcp_sigma_m**2
     notes: list[str] = []
-    if n >= 3:
-        if initial is None:
-            opts = pycolmap.RANSACOptions()
-            opts.max_error = float(ransac_max_error_m)
-            opts.random_seed = int(seed)
-            est = pycolmap.estimate_sim3d_robust(cam, gps, opts)
-            initial = Similarity.from_pycolmap(est["tgt_from_src"]) if est else None
-        if initial is not None:
-            err = np.linalg.norm(initial.apply(cam) - gps, axis=1)
-            inliers = err <= ransac_max_error_m
-        if inliers.sum() < 3:
-            notes.append(
-                f"the GPS positions of the {n} registered images with GPS do not fit the model "
-                f"within {ransac_max_error_m:g} m (fewer than 3 agree)"
-            )
-            inliers[:] = False
-    elif n > 0:
-        notes.append(f"only {n} registered image(s) have GPS (3 needed for GPS alone)")
+    inliers = _initial_gps_inliers(cam, gps, initial, ransac_max_error_m, seed, notes)
 
     # per-fix GPS weights, lowered by reweighting for fixes that disagree with the rest
-    gps_w = np.full(n, w_gps)
-
-    def solve(use_gps: np.ndarray, use_gcp: np.ndarray) -> Similarity:
-        src = np.vstack([cam[use_gps], gcp_s[use_gcp]])
-        tgt = np.vstack([gps[use_gps], gcp_t[use_gcp]])
-        w = np.concatenate([gps_w[use_gps], np.full(use_gcp.sum(), w_gcp)])
-        return weighted_similarity(src, tgt, w)
-
+    ctrl = _Control(cam, gps, gcp_s, gcp_t, np.full(n, w_gps), w_gcp)
     all_gcp = np.ones(m, dtype=bool)
     n_ctrl = int(inliers.sum()) + m
     if n_ctrl < 3 or (inliers.sum() == 0 and m < 3):
         if m:
             notes.append(f"{m} GCP(s) triangulated, 3 needed without GPS")
-        return failed("; ".join(notes) or "no control")
-    try:
-        sim = solve(inliers, all_gcp)
-        if n >= 3 and inliers.any():  # re-select GPS inliers with the refined fit, once
-            err = np.linalg.norm(sim.apply(cam) - gps, axis=1)
-            new_inliers = err <= ransac_max_error_m
-            if new_inliers.sum() >= 3 and not np.array_equal(new_inliers, inliers):
-                inliers = new_inliers
-                sim = solve(inliers, all_gcp)
-        if inliers.sum() >= _IRLS_MIN_FIXES:
-            sim = _reweight_gps(sim, cam, gps, inliers, gps_w, w_gps, solve, all_gcp)
-        if inliers.sum() < _IRLS_MIN_FIXES or m:  # GCPs decide, or too few fixes
-            gps_covariance = None
-        if gps_covariance is not None:
-            sim = gls_refit(sim, cam[inliers], gps[inliers], gps_covariance.subset(inliers))
-    except ValueError as exc:
-        return failed(f"the control points cannot determine a similarity: {exc}")
+        return _failed_fit(inliers, n, m, "; ".join(notes) or "no control")
+    refined = _refine_fit(
+        ctrl,
+        inliers,
+        all_gcp,
+        w_gps=w_gps,
+        ransac_max_error_m=ransac_max_error_m,
+        gps_covariance=gps_covariance,
+    )
+    inliers, sim = refined.inliers, refined.sim
+    if sim is None:
+        return _failed_fit(inliers, n, m, refined.error)
 
     method = "gps+gcps" if inliers.any() and m else "gps" if inliers.any() else "gcps"
-    loo = np.full(m, np.nan)
-    for j in range(m):
-        keep = all_gcp.copy()
-        keep[j] = False
-        if inliers.sum() + keep.sum() >= 3 and (inliers.any() or keep.sum() >= 3):
-            with contextlib.suppress(ValueError):
-                loo[j] = float(np.linalg.norm(solve(inliers, keep).apply(gcp_s[j]) - gcp_t[j]))
-    if m >= 3:
-        ctrl, res = gcp_t, sim.apply(gcp_s) - gcp_t
-    else:
-        ctrl = np.vstack([gps[inliers], gcp_t])
-        res = np.vstack([sim.apply(cam[inliers]) - gps[inliers], sim.apply(gcp_s) - gcp_t])
-    spread = principal_spread(ctrl)
+    loo = _gcp_loo_errors(ctrl, inliers, all_gcp)
+    ctrl_xyz, res = _judging_control(ctrl, sim, inliers)
+    spread = principal_spread(ctrl_xyz)
     return ControlFit(
         local_from_sfm=sim,
         method=method,
         gps_inliers=inliers,
-        gps_residuals_local=sim.apply(cam) - gps if n else nan_n,
-        gcp_residuals_local=sim.apply(gcp_s) - gcp_t if m else nan_m,
+        gps_residuals_local=sim.apply(cam) - gps if n else np.full((n, 3), np.nan),
+        gcp_residuals_local=sim.apply(gcp_s) - gcp_t if m else np.full((m, 3), np.nan),
         gcp_loo_error_m=loo,
         spread_m=spread,
         tilt_uncertainty_deg=_tilt_uncertainty_deg(res, spread),
         message="; ".join(notes),
-        gps_covariance=gps_covariance,
+        gps_covariance=refined.gps_covariance,
     )
 
 

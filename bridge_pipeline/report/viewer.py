@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import base64
 import colorsys
+import dataclasses
 import logging
 import os
 from collections.abc import Sequence
@@ -216,20 +217,14 @@ def _previous_centres(
     return out, " ".join(notes)
 
 
-def viewer_data(
-    *,
+def _checked_points(
     points_xyz_local: np.ndarray,
     point_element_index: np.ndarray,
-    elements: Any,
-    cubes: pd.DataFrame,
-    previous_cubes: pd.DataFrame | None = None,
-    title: str = "",
-    max_points: int = 300_000,
-    points_rgb: np.ndarray | None = None,
-    origin_crs_m: Sequence[float] | None = None,
-    seed: int = 0,
-) -> dict[str, Any]:
-    """The JSON-ready data the viewer page embeds (see :func:`write_viewer`)."""
+    points_rgb: np.ndarray | None,
+    max_points: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The cloud (n, 3) float (local metres), its element indices (n,) int64 and its
+    colours (n, 3) uint8 (or None), checked; ``ValueError`` naming the bad input."""
     xyz = np.asarray(points_xyz_local, dtype=float)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
         raise ValueError(f"points_xyz_local must have shape (n, 3), got {xyz.shape}")
@@ -252,12 +247,22 @@ def viewer_data(
         raise ValueError(f"max_points must be an integer, got {max_points!r}")
     if max_points < 0:
         raise ValueError(f"max_points must be >= 0, got {max_points}")
-    el = _elements_table(elements)
-    require_columns(cubes, CUBE_REQUIRED, "cubes")
-    if previous_cubes is not None:
-        require_columns(previous_cubes, CUBE_REQUIRED, "previous_cubes")
+    return xyz, labels, rgb
 
-    # Element ids: the table's elements in element_index order -> 0..k-1, "not bridge" last.
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Ids:
+    """Compact element ids of the points: the table's elements in ``element_index``
+    order are ``0..k-1``, points on no element ``not_bridge`` (stored as ``id_dtype``)."""
+
+    compact: np.ndarray
+    k: int
+    id_dtype: type
+    not_bridge: int
+
+
+def _compact_ids(labels: np.ndarray, el: pd.DataFrame) -> _Ids:
+    """Map the points' ``element_index`` onto compact ids (``ValueError`` for unknown ones)."""
     k = len(el)
     id_dtype, not_bridge = (np.uint8, 255) if k < 255 else (np.uint16, 65535)
     if k >= 65535:
@@ -277,50 +282,95 @@ def viewer_data(
         )
     compact = np.full(len(labels), not_bridge, np.int64)
     compact[bridge] = lut[labels[bridge]]
+    return _Ids(compact, k, id_dtype, not_bridge)
 
-    n_all = len(xyz)
-    if n_all:
-        centre = (xyz.min(axis=0) + xyz.max(axis=0)) / 2
-    elif len(cubes) and np.isfinite(_local_centres(cubes)).all(axis=1).any():
+
+def _view_centre(xyz: np.ndarray, cubes: pd.DataFrame) -> np.ndarray:
+    """Centre of the view (local metres): of the cloud's box, else the cubes' median."""
+    if len(xyz):
+        return (xyz.min(axis=0) + xyz.max(axis=0)) / 2
+    if len(cubes) and np.isfinite(_local_centres(cubes)).all(axis=1).any():
         c = _local_centres(cubes)
-        centre = np.nanmedian(c[np.isfinite(c).all(axis=1)], axis=0)
-    else:
-        centre = np.zeros(3)
+        return np.nanmedian(c[np.isfinite(c).all(axis=1)], axis=0)
+    return np.zeros(3)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Sample:
+    """The points shown: indices ``keep`` into the cloud of ``n_all``, positions ``rel``
+    relative to the view centre (little-endian float32, metres), compact ``ids``."""
+
+    n_all: int
+    keep: np.ndarray
+    rel: np.ndarray
+    ids: np.ndarray
+
+
+def _sample_points(
+    xyz: np.ndarray, ids: _Ids, centre: np.ndarray, max_points: int, seed: int
+) -> _Sample:
+    """At most ``max_points`` of the cloud, a seeded random subsample when there are more."""
+    n_all = len(xyz)
     keep = np.arange(n_all)
     if n_all > max_points:
         keep = np.sort(np.random.default_rng(seed).choice(n_all, max_points, replace=False))
     rel = (xyz[keep] - centre).astype("<f4")
-    ids = compact[keep].astype(id_dtype)
+    return _Sample(n_all, keep, rel, ids.compact[keep].astype(ids.id_dtype))
 
-    cur_centres = _local_centres(cubes)
+
+def _crs_of(
+    cubes: pd.DataFrame,
+    previous_cubes: pd.DataFrame | None,
+    origin_crs_m: Sequence[float] | None,
+) -> tuple[np.ndarray | None, int]:
+    """The inspection's local origin in its CRS (E, N, H metres) and its EPSG code."""
     if origin_crs_m is not None:
         origin = np.asarray(origin_crs_m, float).reshape(3)
         # an inspection with no cubes (nothing confirmed, or no bridge found) names no
         # CRS of its own: the bridge's previous record is in the bridge's CRS
         epsg = _current_origin(cubes)[1] or _current_origin(previous_cubes)[1]
-    else:
-        origin, epsg = _current_origin(cubes)
-    cur = _cube_records(cubes, cur_centres, centre, "no local position (x/y/z_local_m)")
-    prev = None
-    if previous_cubes is not None:
-        p_centres, note = _previous_centres(previous_cubes, origin, epsg)
-        dates = sorted(set(previous_cubes.get("inspection_date", pd.Series(dtype=str)).astype(str)))
-        prev = {
-            "date": ", ".join(dates) or "previous",
-            "note": note,
-            "cubes": _cube_records(previous_cubes, p_centres, centre, "no CRS position"),
-        }
+        return origin, epsg
+    return _current_origin(cubes)
 
-    # View radius: 98 % of the cloud (sample) and the cubes, so outliers do not shrink it.
+
+def _previous_record(
+    previous_cubes: pd.DataFrame | None, origin: np.ndarray | None, epsg: int, centre: np.ndarray
+) -> dict[str, Any] | None:
+    """The previous inspection's cubes for the page (date, placement note, records)."""
+    if previous_cubes is None:
+        return None
+    p_centres, note = _previous_centres(previous_cubes, origin, epsg)
+    dates = sorted(set(previous_cubes.get("inspection_date", pd.Series(dtype=str)).astype(str)))
+    return {
+        "date": ", ".join(dates) or "previous",
+        "note": note,
+        "cubes": _cube_records(previous_cubes, p_centres, centre, "no CRS position"),
+    }
+
+
+def _view_radius(rel: np.ndarray, cur: list[dict[str, Any]]) -> float:
+    """View radius (m): 98 % of the cloud (sample) and the cubes, so outliers do not
+    shrink it; 5 % more, at least 1 m."""
     cube_c = np.array([c["g"]["c"] for c in cur if c["placed"]], float).reshape(-1, 3)
     allp = np.vstack([rel.astype(float).reshape(-1, 3), cube_c])
     radius = float(np.percentile(np.linalg.norm(allp, axis=1), 98)) if len(allp) else 1.0
-    radius = max(radius * 1.05, 1.0)
+    return max(radius * 1.05, 1.0)
 
-    colours = element_colours(k)
+
+def _element_items(
+    el: pd.DataFrame,
+    ids: _Ids,
+    sample: _Sample,
+    cubes: pd.DataFrame,
+    cur: list[dict[str, Any]],
+    prev: dict[str, Any] | None,
+) -> tuple[list[dict[str, Any]], np.ndarray]:
+    """The element filter's entries (the table's elements, then those named only by
+    cubes), and the shown points per compact id."""
+    colours = element_colours(ids.k)
     cube_el = pd.Series([c["f"]["element"] for c in cur], dtype=object)
     prev_el = pd.Series([c["f"]["element"] for c in (prev["cubes"] if prev else [])], dtype=object)
-    counts_pts = np.bincount(ids.astype(np.int64), minlength=not_bridge + 1)
+    counts_pts = np.bincount(sample.ids.astype(np.int64), minlength=ids.not_bridge + 1)
     el_items = []
     for i, row in el.iterrows():
         eid = str(row["element_id"])
@@ -345,30 +395,95 @@ def viewer_data(
                 "n_cubes": int((cube_el == eid).sum()),
             }
         )
-    # Filter options: those of either inspection; counts: this inspection's cubes.
+    return el_items, counts_pts
+
+
+def _filters(
+    el_items: list[dict[str, Any]], cur: list[dict[str, Any]], prev: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Filter options: those of either inspection; counts: this inspection's cubes."""
     cur_f = [c["f"] for c in cur]
     all_f = cur_f + [c["f"] for c in (prev["cubes"] if prev else [])]
     types = [t for t in TYPE_LABELS if any(f["type"] == t for f in all_f)]
     states = sorted({f["cs"] for f in all_f}, key=lambda s: (not s.isdigit(), s))
+    return {
+        "elements": el_items,
+        "types": [
+            {"key": t, "label": TYPE_LABELS[t], "n": sum(f["type"] == t for f in cur_f)}
+            for t in types
+        ],
+        "states": [
+            {
+                "key": s,
+                "label": f"CS{s} {CONDITION_STATE_NAMES.get(int(s), '')}".strip()
+                if s.isdigit()
+                else "no condition state",
+                "n": sum(f["cs"] == s for f in cur_f),
+            }
+            for s in states
+        ],
+    }
+
+
+def _info_text(sample: _Sample, seed: int, cur: list[dict[str, Any]], epsg: int) -> str:
+    """The page's one-line summary of what it shows."""
+    n_all = sample.n_all
     n_placed = sum(c["placed"] for c in cur)
-    info = (
-        f"{len(keep):,} of {n_all:,} points shown"
-        + (f" (random subsample, seed {seed})" if len(keep) < n_all else "")
+    return (
+        f"{len(sample.keep):,} of {n_all:,} points shown"
+        + (f" (random subsample, seed {seed})" if len(sample.keep) < n_all else "")
         + f"; {len(cur)} damage cubes"
         + (f" ({len(cur) - n_placed} without a position)" if n_placed < len(cur) else "")
         + (f"; CRS EPSG:{epsg}" if epsg else "; local frame only (no CRS)")
         + ". Coordinates in the panel are the damage-cube table's own."
     )
+
+
+def viewer_data(
+    *,
+    points_xyz_local: np.ndarray,
+    point_element_index: np.ndarray,
+    elements: Any,
+    cubes: pd.DataFrame,
+    previous_cubes: pd.DataFrame | None = None,
+    title: str = "",
+    max_points: int = 300_000,
+    points_rgb: np.ndarray | None = None,
+    origin_crs_m: Sequence[float] | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The JSON-ready data the viewer page embeds (see :func:`write_viewer`)."""
+    xyz, labels, rgb = _checked_points(
+        points_xyz_local, point_element_index, points_rgb, max_points
+    )
+    el = _elements_table(elements)
+    require_columns(cubes, CUBE_REQUIRED, "cubes")
+    if previous_cubes is not None:
+        require_columns(previous_cubes, CUBE_REQUIRED, "previous_cubes")
+
+    # Element ids: the table's elements in element_index order -> 0..k-1, "not bridge" last.
+    ids = _compact_ids(labels, el)
+    k, id_dtype, not_bridge = ids.k, ids.id_dtype, ids.not_bridge
+    centre = _view_centre(xyz, cubes)
+    sample = _sample_points(xyz, ids, centre, max_points, seed)
+    keep, rel, pt_ids = sample.keep, sample.rel, sample.ids
+
+    cur_centres = _local_centres(cubes)
+    origin, epsg = _crs_of(cubes, previous_cubes, origin_crs_m)
+    cur = _cube_records(cubes, cur_centres, centre, "no local position (x/y/z_local_m)")
+    prev = _previous_record(previous_cubes, origin, epsg, centre)
+    radius = _view_radius(rel, cur)
+    el_items, counts_pts = _element_items(el, ids, sample, cubes, cur, prev)
     return {
         "title": title,
-        "info": info,
+        "info": _info_text(sample, seed, cur, epsg),
         "centre_local_m": jsonable(centre),
         "view": {"target": [0.0, 0.0, 0.0], "radius": radius},
         "points": {
             "count": len(keep),
-            "count_total": n_all,
+            "count_total": sample.n_all,
             "positions": _b64(rel),
-            "ids": _b64(ids.astype("<u2") if id_dtype is np.uint16 else ids),
+            "ids": _b64(pt_ids.astype("<u2") if id_dtype is np.uint16 else pt_ids),
             "id_bytes": 2 if id_dtype is np.uint16 else 1,
             "rgb": _b64(rgb[keep]) if rgb is not None else None,
             "not_bridge_id": not_bridge,
@@ -379,23 +494,7 @@ def viewer_data(
         ],
         "cubes": cur,
         "previous": prev,
-        "filters": {
-            "elements": el_items,
-            "types": [
-                {"key": t, "label": TYPE_LABELS[t], "n": sum(f["type"] == t for f in cur_f)}
-                for t in types
-            ],
-            "states": [
-                {
-                    "key": s,
-                    "label": f"CS{s} {CONDITION_STATE_NAMES.get(int(s), '')}".strip()
-                    if s.isdigit()
-                    else "no condition state",
-                    "n": sum(f["cs"] == s for f in cur_f),
-                }
-                for s in states
-            ],
-        },
+        "filters": _filters(el_items, cur, prev),
         "colours": {
             "cs": {str(k_): list(v) for k_, v in CS_COLOURS.items()},
             "blue": list(CUBE_BLUE),
