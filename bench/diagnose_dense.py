@@ -63,7 +63,8 @@ def per_view(out: Path, gt: np.ndarray, normals: np.ndarray, scene, gsd_m: float
     incidence angle of its second-best view."""
     import pycolmap
 
-    from bridge_pipeline.dense import depth_map_path, read_colmap_array
+    from bridge_pipeline.core.layout import DenseLayout
+    from bridge_pipeline.dense import read_colmap_array
 
     rec = pycolmap.Reconstruction(out / "dense" / "sparse")
     n_seen = np.zeros(len(gt), int)
@@ -75,7 +76,7 @@ def per_view(out: Path, gt: np.ndarray, normals: np.ndarray, scene, gsd_m: float
         k = np.asarray(cam.calibration_matrix())
         pose = im.cam_from_world()
         r, t = np.asarray(pose.rotation.matrix()), np.asarray(pose.translation).reshape(3)
-        path = depth_map_path(out / "dense", im.name)
+        path = DenseLayout(out / "dense").depth_map(im.name)
         depth = np.array(read_colmap_array(path)) if path.is_file() else None
         pc = gt @ r.T + t
         z = np.where(pc[:, 2] > 0.1, pc[:, 2], np.inf)

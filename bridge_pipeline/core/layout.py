@@ -288,12 +288,20 @@ class DenseLayout(StageLayout):
     def stereo_dir(self) -> Path:
         return self.dir / "stereo"
 
+    @property
+    def depth_maps_dir(self) -> Path:
+        return self.stereo_dir / "depth_maps"
+
+    @property
+    def normal_maps_dir(self) -> Path:
+        return self.stereo_dir / "normal_maps"
+
     def depth_map(self, image_name: str) -> Path:
         """COLMAP's geometric depth map of an undistorted image (its COLMAP name)."""
-        return self.stereo_dir / "depth_maps" / f"{image_name}.geometric.bin"
+        return self.depth_maps_dir / f"{image_name}.geometric.bin"
 
     def normal_map(self, image_name: str) -> Path:
-        return self.stereo_dir / "normal_maps" / f"{image_name}.geometric.bin"
+        return self.normal_maps_dir / f"{image_name}.geometric.bin"
 
     @property
     def patch_match_cfg(self) -> Path:

@@ -5,7 +5,6 @@ cloud) and :func:`clean_cloud` (filters, PLY / LAS / LAZ, renders). See ``docs/d
 """
 
 from bridge_pipeline.dense.cloud import (
-    CLOUD_SUMMARY_FILE,
     CloudResult,
     FilterStep,
     clean_cloud,
@@ -26,21 +25,11 @@ from bridge_pipeline.dense.depth import (
 )
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
-from bridge_pipeline.dense.pipeline import (
-    DENSE_SUMMARY_FILE,
-    FUSED_FILE,
-    DenseResult,
-    depth_map_path,
-    normal_map_path,
-    read_dense_result,
-    run_dense,
-)
+from bridge_pipeline.dense.pipeline import run_dense
+from bridge_pipeline.dense.result import DenseResult, read_dense_result
 
 __all__ = [
-    "CLOUD_SUMMARY_FILE",
     "DENSE_PRESETS",
-    "DENSE_SUMMARY_FILE",
-    "FUSED_FILE",
     "CloudResult",
     "DenseConfig",
     "DenseError",
@@ -50,9 +39,7 @@ __all__ = [
     "PinholeView",
     "clean_cloud",
     "depth_from_pair",
-    "depth_map_path",
     "filter_cloud",
-    "normal_map_path",
     "normals_from_depth",
     "read_cloud_result",
     "read_colmap_array",

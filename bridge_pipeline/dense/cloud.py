@@ -40,13 +40,13 @@ import open3d as o3d
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.core.layout import CloudLayout, DenseLayout, SparseLayout
 from bridge_pipeline.dense.config import DENSE_PRESETS, DenseConfig
 from bridge_pipeline.dense.errors import DenseError
-from bridge_pipeline.dense.pipeline import FUSED_FILE
+from bridge_pipeline.reconstruction.georef import Georeference
 from bridge_pipeline.reconstruction.model import load_sparse_model
 
 __all__ = [
-    "CLOUD_SUMMARY_FILE",
     "CloudResult",
     "FilterStep",
     "clean_cloud",
@@ -60,12 +60,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-CLOUD_SUMMARY_FILE = "cloud.json"
-LOCAL_PLY = "cloud_local.ply"
-LAS_FILE = "cloud.las"
-LAZ_FILE = "cloud.laz"
-TOP_PNG = "top.png"
-SIDE_PNG = "side.png"
 MIN_CLEAN_POINTS = 100
 
 
@@ -132,9 +126,9 @@ class CloudResult:
         return cls(**kw)
 
 
-def read_cloud_result(stage_dir: Path) -> CloudResult:
+def read_cloud_result(stage_dir: CloudLayout | Path) -> CloudResult:
     """Read ``cloud.json`` of a finished cloud stage folder."""
-    path = Path(stage_dir) / CLOUD_SUMMARY_FILE
+    path = CloudLayout.of(stage_dir).summary
     return CloudResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
 
 
@@ -348,7 +342,7 @@ def _write_ply(path: Path, xyz: np.ndarray, normals: np.ndarray, rgb: np.ndarray
     pcd.normals = o3d.utility.Vector3dVector(normals.astype(float))
     pcd.colors = o3d.utility.Vector3dVector(rgb.astype(float) / 255.0)
     with atomic_file(path) as tmp:
-        tmp_ply = tmp.with_suffix(".ply")
+        tmp_ply = tmp.with_suffix(path.suffix)  # open3d picks the format by the suffix
         if not o3d.io.write_point_cloud(str(tmp_ply), pcd, write_ascii=False):
             raise RuntimeError(f"writing {path} failed")
         tmp_ply.replace(tmp)
@@ -384,9 +378,9 @@ def write_las(
 
 
 def clean_cloud(
-    dense_stage_dir: Path,
-    sparse_stage_dir: Path,
-    out_dir: Path,
+    dense_stage_dir: DenseLayout | Path,
+    sparse_stage_dir: SparseLayout | Path,
+    out_dir: CloudLayout | Path,
     config: DenseConfig | str = "default",
     *,
     require_georeference: bool = False,
@@ -395,11 +389,11 @@ def clean_cloud(
 
     Parameters
     ----------
-    dense_stage_dir : path
+    dense_stage_dir : DenseLayout or path
         A finished dense stage folder (``fused.ply``).
-    sparse_stage_dir : path
+    sparse_stage_dir : SparseLayout or path
         The sparse stage it came from (``georeference.json``, camera centres).
-    out_dir : path
+    out_dir : CloudLayout or path
         An empty folder (the store swaps it in whole when this returns).
     config : DenseConfig or str
     require_georeference : bool
@@ -413,9 +407,9 @@ def clean_cloud(
     """
     if isinstance(config, str):
         config = DENSE_PRESETS[config]
-    fused = Path(dense_stage_dir) / FUSED_FILE
-    if not fused.is_file():
-        raise DenseError(f"no {FUSED_FILE} in {dense_stage_dir}; run the dense stage first")
+    dense, out = DenseLayout.of(dense_stage_dir), CloudLayout.of(out_dir)
+    if not dense.fused.is_file():
+        raise DenseError(f"no {dense.fused.name} in {dense.dir}; run the dense stage first")
     model = load_sparse_model(sparse_stage_dir)
     geo = model.georeference
     if require_georeference and not geo.georeferenced:
@@ -423,9 +417,8 @@ def clean_cloud(
             "the sparse model is not georeferenced, so the cloud cannot be written in a map "
             f"CRS (LAS): {geo.message}"
         )
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    xyz, normals, rgb = read_ply(fused)
+    out.dir.mkdir(parents=True, exist_ok=True)
+    xyz, normals, rgb = read_ply(dense.fused)
     centres = np.array(list(model.camera_centres_local().values()))
     keep, steps = filter_cloud(xyz, config, camera_centres=centres, z_up_metres=geo.georeferenced)
     for s in steps:
@@ -437,42 +430,15 @@ def clean_cloud(
             "mostly noise or the thresholds are too strict for this flight"
         )
     xyz, normals, rgb = xyz[keep], normals[keep], rgb[keep]
-    _write_ply(out_dir / LOCAL_PLY, xyz, normals, rgb)
-    files = {"ply_local": LOCAL_PLY, "top": TOP_PNG, "side": SIDE_PNG}
+    _write_ply(out.local_ply, xyz, normals, rgb)
+    files = {
+        "ply_local": _rel(out, out.local_ply),
+        "top": _rel(out, out.top_png),
+        "side": _rel(out, out.side_png),
+    }
     lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-    message, extent_crs, laz_written = "", None, False
-    if geo.georeferenced and geo.crs_wkt:
-        xyz_crs = geo.to_crs(xyz)
-        offset = np.round(np.asarray(geo.origin_crs_m, float))
-        write_las(out_dir / LAS_FILE, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset)
-        files["las"] = LAS_FILE
-        if laspy.LazBackend.detect_available():
-            write_las(
-                out_dir / LAZ_FILE, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset, laz=True
-            )
-            files["laz"] = LAZ_FILE
-            laz_written = True
-        extent_crs = {
-            "min": geo.to_crs(lo[None])[0].tolist(),
-            "max": geo.to_crs(hi[None])[0].tolist(),
-        }
-    else:
-        message = (
-            "no LAS written: the sparse model is not georeferenced (no CRS), so the cloud "
-            f"exists only in the model's local frame ({LOCAL_PLY}). {geo.message}"
-        )
-    if not laz_written and geo.georeferenced:
-        message = "no LAZ written: laspy has no LAZ backend installed (lazrs or laszip)"
-    d = _principal_horizontal(xyz)
-    z = np.array([0.0, 0.0, 1.0])
-    side = np.cross(z, d)
-    _write_png(
-        out_dir / TOP_PNG,
-        render_view(xyz, rgb, (d, np.cross(z, d), z), size_px=config.render_size_px),
-    )
-    _write_png(
-        out_dir / SIDE_PNG, render_view(xyz, rgb, (d, z, -side), size_px=config.render_size_px)
-    )
+    message, extent_crs, laz_written = _write_crs_files(out, files, geo, xyz, lo, hi, rgb, normals)
+    _write_renders(out, xyz, rgb, config)
     result = CloudResult(
         config_name=config.name,
         config_hash=config.hash,
@@ -486,7 +452,61 @@ def clean_cloud(
         extent_crs_m=extent_crs,
         message=message,
         laz_written=laz_written,
-        files={**files, "summary": CLOUD_SUMMARY_FILE},
+        files={**files, "summary": _rel(out, out.summary)},
     )
-    write_text_atomic(out_dir / CLOUD_SUMMARY_FILE, json.dumps(result.to_dict(), indent=2))
+    write_text_atomic(out.summary, json.dumps(result.to_dict(), indent=2))
     return result
+
+
+def _rel(out: CloudLayout, path: Path) -> str:
+    """``path`` relative to the stage folder (what ``files`` records)."""
+    return path.relative_to(out.dir).as_posix()
+
+
+def _write_crs_files(
+    out: CloudLayout,
+    files: dict[str, str],
+    geo: Georeference,
+    xyz: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rgb: np.ndarray,
+    normals: np.ndarray,
+) -> tuple[str, dict[str, list[float]] | None, bool]:
+    """The LAS (and LAZ, with a backend) in the CRS when the model is georeferenced;
+    ``files`` gets them. Returns the message (why a file is missing), the CRS extent of
+    the local box ``lo``-``hi`` (metres) and whether the LAZ was written."""
+    message, extent_crs, laz_written = "", None, False
+    if geo.georeferenced and geo.crs_wkt:
+        xyz_crs = geo.to_crs(xyz)
+        offset = np.round(np.asarray(geo.origin_crs_m, float))
+        write_las(out.las, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset)
+        files["las"] = _rel(out, out.las)
+        if laspy.LazBackend.detect_available():
+            write_las(out.laz, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset, laz=True)
+            files["laz"] = _rel(out, out.laz)
+            laz_written = True
+        extent_crs = {
+            "min": geo.to_crs(lo[None])[0].tolist(),
+            "max": geo.to_crs(hi[None])[0].tolist(),
+        }
+    else:
+        message = (
+            "no LAS written: the sparse model is not georeferenced (no CRS), so the cloud "
+            f"exists only in the model's local frame ({out.local_ply.name}). {geo.message}"
+        )
+    if not laz_written and geo.georeferenced:
+        message = "no LAZ written: laspy has no LAZ backend installed (lazrs or laszip)"
+    return message, extent_crs, laz_written
+
+
+def _write_renders(out: CloudLayout, xyz: np.ndarray, rgb: np.ndarray, config: DenseConfig) -> None:
+    """Orthographic top and side views, along the cloud's principal horizontal axis."""
+    d = _principal_horizontal(xyz)
+    z = np.array([0.0, 0.0, 1.0])
+    side = np.cross(z, d)
+    _write_png(
+        out.top_png,
+        render_view(xyz, rgb, (d, np.cross(z, d), z), size_px=config.render_size_px),
+    )
+    _write_png(out.side_png, render_view(xyz, rgb, (d, z, -side), size_px=config.render_size_px))

@@ -8,12 +8,17 @@ from typing import Literal
 from bridge_pipeline.core.config import HashedConfig
 
 __all__ = [
+    "CODE_VERSION",
     "SPARSE_PRESETS",
     "CoregisterConfig",
     "GpsNoiseConfig",
     "LevellingConfig",
     "SparseConfig",
 ]
+
+# Bumped when a change of code changes the sparse model or its georeference (part of the
+# sparse_reconstruction asset's code version, with the default config's hash).
+CODE_VERSION = "sparse-2"
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]

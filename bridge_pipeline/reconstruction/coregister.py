@@ -59,6 +59,7 @@ import numpy as np
 import pycolmap
 
 from bridge_pipeline.core.atomic import atomic_dir, write_text_atomic
+from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, CoregisterConfig, SparseConfig
 from bridge_pipeline.reconstruction.georef import (
     Georeference,
@@ -68,13 +69,6 @@ from bridge_pipeline.reconstruction.georef import (
     weighted_similarity,
 )
 from bridge_pipeline.reconstruction.model import SparseModel, load_sparse_model
-from bridge_pipeline.reconstruction.pipeline import (
-    DATABASE_FILE,
-    GEOREFERENCE_FILE,
-    MODEL_DIR,
-    PLOT_FILE,
-    SUMMARY_FILE,
-)
 from bridge_pipeline.reconstruction.plot import plot_positions
 
 __all__ = [
@@ -587,11 +581,9 @@ def estimate_coregistration(
     # the previous model's local frame, expressed in the current one (origins differ)
     offset = np.asarray(prev_geo.origin_crs_m, float) - np.asarray(cur_geo.origin_crs_m, float)
     try:
-        feat_a, pts_a = read_image_features(
-            current.reconstruction, current.stage_dir / DATABASE_FILE
-        )
+        feat_a, pts_a = read_image_features(current.reconstruction, current.layout.database)
         feat_b, pts_b = read_image_features(
-            previous.reconstruction, previous.stage_dir / DATABASE_FILE, shift_m=offset
+            previous.reconstruction, previous.layout.database, shift_m=offset
         )
     except (FileNotFoundError, sqlite3.DatabaseError) as exc:
         return _not_done(f"cannot read the features of both inspections: {exc}", label)
@@ -716,7 +708,7 @@ def _apply(
     old = _centres(rec)
     rec.transform(result.correction.to_pycolmap())
     new = _centres(rec)
-    with atomic_dir(stage_dir / MODEL_DIR) as tmp:
+    with atomic_dir(SparseLayout(stage_dir).model_dir) as tmp:
         rec.write(tmp)
     geo = current.georeference
     gps_after = _anchored_gps(geo.gps, old, new)
@@ -762,7 +754,7 @@ def _redraw_plot(stage_dir: Path, rec: pycolmap.Reconstruction, geo: dict, n_ima
             f"vertical {g['rms_vertical_m']:.2f} m"
         )
     plot_positions(
-        stage_dir / PLOT_FILE,
+        SparseLayout(stage_dir).cameras_over_gps,
         cam[:, :2],
         gps_xy=gps[:, :2] if rows else None,
         gps_inliers=inl,
@@ -838,7 +830,7 @@ def coregister_to_previous(
             )
         elif result.valid and not apply:
             result = dataclasses.replace(result, reason="estimated only (apply=False)")
-    geo_path = stage_dir / GEOREFERENCE_FILE
+    geo_path = SparseLayout(stage_dir).georeference
     geo_json = json.loads(geo_path.read_text(encoding="utf-8"))
     if result.valid and not result.reason and previous is not None:
         result = _apply(stage_dir, current, previous, result, geo_json)
@@ -848,7 +840,7 @@ def coregister_to_previous(
     Georeference.from_dict(geo_json)  # what later stages read must still parse
     write_text_atomic(geo_path, json.dumps(geo_json, indent=2))
 
-    summary_path = stage_dir / SUMMARY_FILE
+    summary_path = SparseLayout(stage_dir).summary
     if summary_path.is_file():
         summary = json.loads(summary_path.read_text(encoding="utf-8"))
         if result.applied:

@@ -18,6 +18,8 @@ import numpy as np
 import pyproj
 from pyproj.exceptions import CRSError
 
+from bridge_pipeline.core.layout import UPLOAD_FLIGHT_FILE
+
 __all__ = [
     "ProjectedCRS",
     "choose_crs",
@@ -75,7 +77,7 @@ def utm_epsg(lat_deg: float, lon_deg: float) -> int:
     if not (-80.0 <= lat_deg <= 84.0):
         raise ValueError(
             f"latitude {lat_deg:.4f} is outside the UTM range [-80, 84]; "
-            "give a polar projected CRS as 'epsg' in flight.json"
+            f"give a polar projected CRS as 'epsg' in {UPLOAD_FLIGHT_FILE}"
         )
     if not (-180.0 <= lon_deg <= 180.0):
         raise ValueError(f"longitude {lon_deg!r} is outside [-180, 180]")
@@ -124,18 +126,22 @@ def choose_crs(flight: Mapping[str, Any] | None, lat_deg: float, lon_deg: float)
         try:
             crs = pyproj.CRS.from_epsg(int(epsg))
         except (CRSError, TypeError, ValueError) as exc:
-            raise ValueError(f"flight.json: epsg {epsg!r} is not a known EPSG code") from exc
+            raise ValueError(
+                f"{UPLOAD_FLIGHT_FILE}: epsg {epsg!r} is not a known EPSG code"
+            ) from exc
         horiz = _horizontal(crs)
         if not horiz.is_projected:
             raise ValueError(
-                f"flight.json: EPSG:{epsg} ({crs.name}) is not a projected CRS (its coordinates "
+                f"{UPLOAD_FLIGHT_FILE}: EPSG:{epsg} ({crs.name}) is not a projected CRS (its "
+                "coordinates "
                 "are degrees); give a projected CRS in metres, e.g. "
                 f"EPSG:{utm_epsg(lat_deg, lon_deg)} (the UTM zone of this flight)"
             )
         units = {ax.unit_name for ax in horiz.axis_info[:2]}
         if not units <= {"metre", "meter"}:
             raise ValueError(
-                f"flight.json: EPSG:{epsg} ({crs.name}) has axes in {sorted(units)}, not metres; "
+                f"{UPLOAD_FLIGHT_FILE}: EPSG:{epsg} ({crs.name}) has axes in {sorted(units)}, "
+                "not metres; "
                 "give a projected CRS in metres"
             )
         code = horiz.to_epsg() or int(epsg)

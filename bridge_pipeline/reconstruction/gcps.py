@@ -9,7 +9,9 @@
 - ``name``: the GCP's label; ``lat``/``lon``: WGS 84 degrees; ``alt``: height in metres
   in the *same* vertical reference as the drone's GPS altitude (a datum mismatch shows
   up as a vertical GPS residual).
-- ``image``: image file name as in the upload (relative path); ``x_px``/``y_px``: the
+- ``image``: the photo's path in the upload (``DJI_0012.JPG``, ``a/DJI_0012.JPG`` for a
+  photo in a sub-folder; ``\\`` is read as ``/``), as the catalogue's ``file`` column
+  (:class:`~bridge_pipeline.core.layout.PhotoId`); ``x_px``/``y_px``: the
   point's pixel position in the full-resolution image, origin at the top-left corner of
   the image (COLMAP's convention: the top-left pixel's centre is ``(0.5, 0.5)``).
 
@@ -26,6 +28,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pycolmap
+
+from bridge_pipeline.core.layout import PhotoId
 
 __all__ = ["GCP_COLUMNS", "TriangulatedGCP", "read_gcps_csv", "triangulate_gcps"]
 
@@ -70,7 +74,7 @@ def read_gcps_csv(path: Path) -> pd.DataFrame:
         )
     df = df[list(GCP_COLUMNS)].copy()
     df["name"] = df["name"].astype(str).str.strip()
-    df["image"] = df["image"].astype(str).str.strip()
+    df["image"] = df["image"].astype(str).str.strip().map(_photo_path)
     for c in ("lat", "lon", "alt", "x_px", "y_px"):
         values = pd.to_numeric(df[c], errors="coerce")
         bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
@@ -90,6 +94,15 @@ def read_gcps_csv(path: Path) -> pd.DataFrame:
             "rows; each GCP must have one lat/lon/alt"
         )
     return df.reset_index(drop=True)
+
+
+def _photo_path(image: str) -> str:
+    """The photo's path in the upload as COLMAP names the image (:class:`PhotoId`); as
+    written when it is none (it then matches no registered image)."""
+    try:
+        return PhotoId(image).path
+    except ValueError:
+        return image
 
 
 @dataclasses.dataclass(frozen=True)

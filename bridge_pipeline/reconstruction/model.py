@@ -9,17 +9,17 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
+from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.reconstruction.georef import Georeference
-from bridge_pipeline.reconstruction.pipeline import GEOREFERENCE_FILE, MODEL_DIR
 
 __all__ = ["SparseModel", "load_sparse_model", "read_georeference"]
 
 
-def read_georeference(path: Path) -> Georeference:
+def read_georeference(path: SparseLayout | Path) -> Georeference:
     """Read ``georeference.json`` (a file, or the stage folder holding it)."""
+    if isinstance(path, SparseLayout) or Path(path).is_dir():
+        path = SparseLayout.of(path).georeference
     path = Path(path)
-    if path.is_dir():
-        path = path / GEOREFERENCE_FILE
     return Georeference.from_dict(json.loads(path.read_text(encoding="utf-8")))
 
 
@@ -40,6 +40,11 @@ class SparseModel:
     reconstruction: pycolmap.Reconstruction
     georeference: Georeference
     stage_dir: Path
+
+    @property
+    def layout(self) -> SparseLayout:
+        """The stage folder's files."""
+        return SparseLayout(self.stage_dir)
 
     @property
     def georeferenced(self) -> bool:
@@ -63,7 +68,7 @@ class SparseModel:
         return xyz, rgb
 
 
-def load_sparse_model(stage_dir: Path) -> SparseModel:
+def load_sparse_model(stage_dir: SparseLayout | Path) -> SparseModel:
     """Load ``model/`` and ``georeference.json`` from a sparse-reconstruction stage folder.
 
     Raises
@@ -71,15 +76,14 @@ def load_sparse_model(stage_dir: Path) -> SparseModel:
     FileNotFoundError
         When the folder holds no finished model.
     """
-    stage_dir = Path(stage_dir)
-    model_dir = stage_dir / MODEL_DIR
-    if not (model_dir / "images.bin").is_file() or not (stage_dir / GEOREFERENCE_FILE).is_file():
+    lay = SparseLayout.of(stage_dir)
+    if not lay.model_images.is_file() or not lay.georeference.is_file():
         raise FileNotFoundError(
-            f"no sparse model in {stage_dir} (expected {MODEL_DIR}/ and {GEOREFERENCE_FILE}); "
-            "run the sparse_reconstruction stage first"
+            f"no sparse model in {lay.dir} (expected {lay.model_dir.name}/ and "
+            f"{lay.georeference.name}); run the {lay.stage} stage first"
         )
     return SparseModel(
-        reconstruction=pycolmap.Reconstruction(model_dir),
-        georeference=read_georeference(stage_dir / GEOREFERENCE_FILE),
-        stage_dir=stage_dir,
+        reconstruction=pycolmap.Reconstruction(lay.model_dir),
+        georeference=read_georeference(lay.georeference),
+        stage_dir=lay.dir,
     )

@@ -11,6 +11,7 @@ import numpy as np
 import pycolmap
 import pytest
 
+from bridge_pipeline.core.layout import DenseLayout
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.dense import (
     DENSE_PRESETS,
@@ -21,9 +22,7 @@ from bridge_pipeline.dense import (
     PinholeView,
     clean_cloud,
     depth_from_pair,
-    depth_map_path,
     filter_cloud,
-    normal_map_path,
     normals_from_depth,
     read_cloud_result,
     read_colmap_array,
@@ -212,8 +211,8 @@ def test_without_planes_the_stage_still_runs_on_matching_alone(tiny, tmp_path):
 
 def test_depth_maps_are_kept_in_colmap_format(tiny):
     for name in ["IMG_00.png", "IMG_04.png"]:
-        depth = read_colmap_array(depth_map_path(tiny["dense"], name))
-        normals = read_colmap_array(normal_map_path(tiny["dense"], name))
+        depth = read_colmap_array(DenseLayout(tiny["dense"]).depth_map(name))
+        normals = read_colmap_array(DenseLayout(tiny["dense"]).normal_map(name))
         assert depth.shape == (scene.HEIGHT_PX, scene.WIDTH)
         assert normals.shape == (scene.HEIGHT_PX, scene.WIDTH, 3)
         ok = depth > 0
@@ -223,6 +222,18 @@ def test_depth_maps_are_kept_in_colmap_format(tiny):
     assert summary.timings_s["cpu_per_megapixel_s"] > 0
     assert (tiny["dense"] / "images" / "IMG_00.png").is_file()
     assert (tiny["dense"] / "sparse" / "images.bin").is_file()
+
+
+def test_finished_dense_folder_holds_nothing_temporary(tiny):
+    """Fusion writes under a temporary name (and COLMAP writes ``<output>.vis`` beside
+    it): none of it may be left in the finished stage folder."""
+    left = [
+        p.relative_to(tiny["dense"]).as_posix()
+        for p in tiny["dense"].rglob("*")
+        if p.name.startswith(".") or "partial" in p.name or p.suffix in {".vis", ".sh"}
+    ]
+    assert left == []
+    assert (tiny["dense"] / "fused.ply").is_file()
 
 
 def test_las_reads_back_in_the_crs(tiny):

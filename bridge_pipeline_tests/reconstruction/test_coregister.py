@@ -464,6 +464,7 @@ def test_the_asset_anchors_to_the_previous_inspection(tmp_path, monkeypatch):
     asset_module = importlib.import_module(
         "bridge_pipeline.orchestration.assets.sparse_reconstruction"
     )
+    stage_module = importlib.import_module("bridge_pipeline.reconstruction.stage")
     p = make_pair(tmp_path / "made")
     store = LocalArtifactStore(tmp_path / "store")
     first, second = InspectionKey("BR-0007", "2025-05-01"), InspectionKey("BR-0007", "2026-05-01")
@@ -481,7 +482,8 @@ def test_the_asset_anchors_to_the_previous_inspection(tmp_path, monkeypatch):
         shutil.copytree(p.current, out_dir, dirs_exist_ok=True)
         return read_sparse_result(out_dir)
 
-    monkeypatch.setattr(asset_module, "run_sparse", fake_run_sparse)
+    # the asset's one domain call runs run_sparse, then co-registration (which is real)
+    monkeypatch.setattr(stage_module, "run_sparse", fake_run_sparse)
     with DagsterInstance.ephemeral() as instance:  # disposed: no stray temp dir
         for k in (first, second):
             register_inspection(instance, k.bridge, k.date)

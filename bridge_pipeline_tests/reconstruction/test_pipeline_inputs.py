@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from bridge_pipeline.reconstruction import ReconstructionError, SparseConfig, run_sparse
-from bridge_pipeline.reconstruction.pipeline import _choose_pairing
+from bridge_pipeline.reconstruction.matching import _choose_pairing
 
 FAST = SparseConfig(name="test", max_image_size_px=320, max_num_features=1024)
 

@@ -16,9 +16,9 @@ from dagster import (
 )
 from pydantic import Field
 
+from bridge_pipeline.core.layout import CloudLayout, DenseLayout
 from bridge_pipeline.dense import DENSE_PRESETS, DenseError, clean_cloud, run_dense
-from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
-from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
@@ -26,8 +26,9 @@ from bridge_pipeline.orchestration.partitions import inspection_key, inspection_
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 
-STAGE = "dense_reconstruction"
-CLOUD_STAGE = "georeferenced_cloud"
+# imported by the assets downstream (elements, mapping, exports, report)
+STAGE = DenseLayout.stage
+CLOUD_STAGE = CloudLayout.stage
 
 
 class DenseReconstructionConfig(Config):
@@ -48,9 +49,9 @@ class DenseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("dense_reconstruction"),
+    op_tags=stage_op_tags(STAGE),
     pool="gpu",
-    deps=[sparse_reconstruction],
+    deps=[sparse_reconstruction, flight_images],  # the model, and the photos it undistorts
     code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
     kinds={"colmap", "opencv"},
@@ -61,13 +62,11 @@ class DenseReconstructionConfig(Config):
 def dense_reconstruction(
     context: AssetExecutionContext, config: DenseReconstructionConfig, store: StoreResource
 ) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
-    sparse = st.stage_dir(key, SPARSE_STAGE)
-    images = st.stage_dir(key, IMAGES_STAGE) / "images"
+    lay = store.layout(inspection_key(context))
+    cfg = config.build()
     try:
-        with st.write_stage(key, STAGE) as out:
-            result = run_dense(sparse, images, out, config.build())
+        with lay.writing(DenseLayout) as out:
+            result = run_dense(lay.sparse, lay.images.images_dir, out, cfg)
     except DenseError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     t = result.timings_s
@@ -84,14 +83,14 @@ def dense_reconstruction(
             "cpu_s_per_image": round(t.get("cpu_per_image_s", float("nan")), 2),
             "cpu_s_per_megapixel": round(t.get("cpu_per_megapixel_s", float("nan")), 2),
             "config": f"{result.config_name} ({result.config_hash[:8]})",
-            "folder": MetadataValue.path(str(st.stage_dir(key, STAGE))),
+            "folder": MetadataValue.path(str(lay.dense.dir)),
         }
     )
 
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("georeferenced_cloud"),
+    op_tags=stage_op_tags(CLOUD_STAGE),
     deps=[dense_reconstruction, sparse_reconstruction],
     code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
@@ -102,22 +101,20 @@ def dense_reconstruction(
 def georeferenced_cloud(
     context: AssetExecutionContext, config: DenseReconstructionConfig, store: StoreResource
 ) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
+    lay = store.layout(inspection_key(context))
+    cfg = config.build()
     try:
-        with st.write_stage(key, CLOUD_STAGE) as out:
-            result = clean_cloud(
-                st.stage_dir(key, STAGE), st.stage_dir(key, SPARSE_STAGE), out, config.build()
-            )
+        with lay.writing(CloudLayout) as out:
+            result = clean_cloud(lay.dense, lay.sparse, out, cfg)
     except DenseError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
-    folder = st.stage_dir(key, CLOUD_STAGE)
+    cloud = lay.cloud
     if result.message:
         context.log.warning(result.message)
     renders = {
-        name: image_md(folder / result.files[name], title=f"{name} view")
-        for name in ("top", "side")
-        if (folder / result.files.get(name, "-")).is_file()
+        name: image_md(path, title=f"{name} view")
+        for name, path in (("top", cloud.top_png), ("side", cloud.side_png))
+        if path.is_file()
     }
     return MaterializeResult(
         metadata={
@@ -133,7 +130,7 @@ def georeferenced_cloud(
             "epsg": result.epsg or 0,
             "extent_crs_m": MetadataValue.json(result.extent_crs_m or {}),
             "extent_local_m": MetadataValue.json(result.extent_local_m),
-            "las": MetadataValue.path(str(folder / result.files["las"]))
+            "las": MetadataValue.path(str(cloud.las))
             if "las" in result.files
             else "not written (not georeferenced)",
             **({"note": result.message} if result.message else {}),

@@ -1,15 +1,15 @@
 """Asset ``sparse_reconstruction``: camera poses and sparse points, georeferenced.
 
-A thin adapter over :func:`bridge_pipeline.reconstruction.run_sparse`; quality checks
-come from :func:`bridge_pipeline.reconstruction.assess` (ERROR ones block downstream).
-The model is then anchored to the latest earlier inspection of the same bridge that has a
-sparse model (found through the store; its key is in the metadata as ``anchored_to``) by
-:func:`bridge_pipeline.reconstruction.coregister.coregister_to_previous`, inside the
-stage's atomic write. A rerun of an earlier inspection does not mark this one stale by
-itself (the stale scan reads ``PREVIOUS_INSPECTION_DEPS``).
+A thin adapter over :func:`bridge_pipeline.reconstruction.stage.run_sparse_stage`
+(:func:`~bridge_pipeline.reconstruction.run_sparse`, then the model anchored to the
+latest earlier inspection of the same bridge that has a sparse model by
+:func:`~bridge_pipeline.reconstruction.coregister.coregister_to_previous`, inside the
+stage's atomic write; the previous inspection's key is in the metadata as
+``anchored_to``); quality checks come from :func:`bridge_pipeline.reconstruction.assess`
+(ERROR ones block downstream). A rerun of an earlier inspection does not mark this one stale by
+itself (the stale scan reads ``orchestration.previous.PREVIOUS_READS``).
 """
 
-import pandas as pd
 from dagster import (
     AssetCheckResult,
     AssetCheckSeverity,
@@ -23,24 +23,19 @@ from dagster import (
 )
 from pydantic import Field
 
-from bridge_pipeline.core.landing import FLIGHT_FILE, read_flight_json
-from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
+from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
+from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
-from bridge_pipeline.reconstruction import (
-    SPARSE_PRESETS,
-    ReconstructionError,
-    assess,
-    read_sparse_result,
-    run_sparse,
-)
-from bridge_pipeline.reconstruction.coregister import coregister_to_previous
+from bridge_pipeline.reconstruction import SPARSE_PRESETS, ReconstructionError, assess
+from bridge_pipeline.reconstruction.stage import run_sparse_stage
 
-STAGE = "sparse_reconstruction"
+# imported by the assets downstream (exports, elements, growth, mapping, cubes, report)
+STAGE = SparseLayout.stage
 # name: (blocking, description); ERROR results of a blocking check stop the stages
 # downstream of this one for the partition.
 _CHECKS = {
@@ -101,16 +96,14 @@ class SparseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("sparse_reconstruction"),
+    op_tags=stage_op_tags(STAGE),
     deps=[flight_images],
     code_version=f"2-{SPARSE_PRESETS['default'].hash[:8]}",
     group_name="reconstruction",
     kinds={"colmap"},
     tags={"bridge_pipeline/heavy": "cpu"},
     check_specs=[
-        AssetCheckSpec(
-            name, asset="sparse_reconstruction", blocking=blocking, description=description
-        )
+        AssetCheckSpec(name, asset=STAGE, blocking=blocking, description=description)
         for name, (blocking, description) in _CHECKS.items()
     ],
     description="COLMAP model (SIFT, GPS-guided matching, incremental mapping) in a "
@@ -119,36 +112,21 @@ class SparseReconstructionConfig(Config):
 def sparse_reconstruction(
     context: AssetExecutionContext, config: SparseReconstructionConfig, store: StoreResource
 ) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
-    images = st.stage_dir(key, IMAGES_STAGE)
-    catalogue = pd.read_parquet(images / "catalogue.parquet")
-    flight = read_flight_json(images / FLIGHT_FILE) if (images / FLIGHT_FILE).is_file() else {}
-    gcps = images / "gcps.csv"
+    lay = store.layout(inspection_key(context))
     cfg = config.build()
-    prev = st.previous_inspection(key, (STAGE,))
+    prev = previous_inspection(STAGE, lay)
     try:
-        with st.write_stage(key, STAGE) as out:
-            run_sparse(
-                images / "images",
-                list(catalogue["file"]),
+        with lay.writing(SparseLayout) as out:
+            result, coreg = run_sparse_stage(
+                lay.images,
                 out,
                 cfg,
-                gps=catalogue,
-                flight=flight,
-                gcps_csv=gcps if gcps.is_file() else None,
-                log_path=out / "colmap.log",
+                previous=prev.sparse if prev else None,
+                previous_key=str(prev.key) if prev else None,
             )
-            coreg = coregister_to_previous(
-                out,
-                st.stage_dir(prev, STAGE) if prev else None,
-                cfg,
-                previous_key=str(prev) if prev else None,
-            )
-            result = read_sparse_result(out)  # with the anchored figures
     except ReconstructionError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
-    folder = st.stage_dir(key, STAGE)
+    folder = lay.sparse
     checks = [
         AssetCheckResult(
             check_name=c.name,
@@ -160,7 +138,7 @@ def sparse_reconstruction(
         for c in assess(result)
         if c.name in _CHECKS
     ]
-    plot = folder / "cameras_over_gps.png"
+    plot = folder.cameras_over_gps
     return MaterializeResult(
         metadata={
             "registered": f"{result.n_registered} of {result.n_images}",
@@ -186,7 +164,7 @@ def sparse_reconstruction(
             "levelling": MetadataValue.json(result.levelling or {}),
             **coreg.summary(),
             "config": f"{result.config_name} ({result.config_hash[:8]})",
-            "model": MetadataValue.path(str(folder / "model")),
+            "model": MetadataValue.path(str(folder.model_dir)),
             **({"cameras_over_gps": image_md(plot)} if plot.is_file() else {}),
         },
         check_results=checks,
