@@ -1,6 +1,6 @@
 """Stage: damage cubes and the element condition record (pure domain code, no dagster).
 
-Turns the mapped defects of one inspection (``mapped_defects/defects3d.parquet``) into
+Turns the mapped defects of one inspection (the ``mapped_defects`` stage's table) into
 
 * the damage cube table: one oriented box per defect with the research report's Table
   5.1 fields, the AASHTO element, defect number and condition state (with its reason),
@@ -11,7 +11,8 @@ Turns the mapped defects of one inspection (``mapped_defects/defects3d.parquet``
 
 Condition states follow the AASHTO Manual for Bridge Element Inspection (2nd ed., 2019),
 encoded in :mod:`bridge_pipeline.core.aashto`. Entry points: :func:`build_damage_cubes`,
-:func:`write_cubes`, :func:`read_damage_cubes`. See ``docs/cubes.md``.
+:func:`write_cubes`, :func:`read_damage_cubes` (and :func:`photo_files_by_name`, the
+photo of each defect's best image). See ``docs/cubes.md``.
 """
 
 from bridge_pipeline.cubes.build import (
@@ -32,11 +33,7 @@ from bridge_pipeline.cubes.conditions import (
 )
 from bridge_pipeline.cubes.config import CODE_VERSION, CUBES_PRESETS, CubesConfig
 from bridge_pipeline.cubes.io import (
-    CONDITIONS_CSV,
-    CONDITIONS_PARQUET,
-    CUBES_CSV,
-    CUBES_PARQUET,
-    CUBES_SUMMARY_FILE,
+    photo_files_by_name,
     read_damage_cubes,
     read_element_conditions,
     write_cubes,
@@ -51,12 +48,7 @@ from bridge_pipeline.cubes.tracking import PreviousCubes, match_tracks
 
 __all__ = [
     "CODE_VERSION",
-    "CONDITIONS_CSV",
-    "CONDITIONS_PARQUET",
-    "CUBES_CSV",
-    "CUBES_PARQUET",
     "CUBES_PRESETS",
-    "CUBES_SUMMARY_FILE",
     "DAMAGE_CUBE_COLUMNS",
     "DAMAGE_CUBE_SCHEMA",
     "DEFECT_BY_TYPE",
@@ -76,6 +68,7 @@ __all__ = [
     "element_conditions",
     "element_infos",
     "match_tracks",
+    "photo_files_by_name",
     "read_damage_cubes",
     "read_element_conditions",
     "write_cubes",

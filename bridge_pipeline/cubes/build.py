@@ -23,6 +23,7 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,7 @@ from bridge_pipeline.core.aashto import (
     spall_condition_state,
 )
 from bridge_pipeline.core.ids import validate_bridge_id, validate_inspection_date
+from bridge_pipeline.core.layout import DefectsLayout
 from bridge_pipeline.core.units import IN_PER_M, SQIN_PER_M2
 from bridge_pipeline.cubes.conditions import (
     ElementInfo,
@@ -604,7 +606,9 @@ def _cube(
         "quantity": quantity,
         "quantity_unit": unit,
         "original_image": f"{config.image_dir}/{photo}" if d.best_image else "",
-        "detected_image": f"{config.overlay_dir}/{d.best_image}.jpg" if d.best_image else "",
+        "detected_image": f"{config.overlay_dir}/{_overlay_name(d.best_image)}"
+        if d.best_image
+        else "",
         "linked_report": config.linked_report,
         "n_views": d.n_views,
         "images": d.images,
@@ -958,3 +962,8 @@ def build_damage_cubes(
     return CubesResult(
         cubes=cubes, conditions=conditions, summary=summary, not_found_again=not_found
     )
+
+
+def _overlay_name(photo_name: str) -> str:
+    """File name of a photo's overlay in the defect stage (its file-safe name's)."""
+    return DefectsLayout(Path()).overlay(photo_name).name

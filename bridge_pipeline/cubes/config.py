@@ -8,14 +8,29 @@ asset can use it as its code version and record it in the artefact metadata.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 from bridge_pipeline.core.config import HashedConfig
+from bridge_pipeline.core.layout import DefectsLayout, ImagesLayout, ReportLayout, StageLayout
 
 __all__ = ["CODE_VERSION", "CUBES_PRESETS", "CubesConfig"]
 
 # Bump when a change of code (not of parameters) changes the tables.
 CODE_VERSION = "cubes-2"
+
+_S = TypeVar("_S", bound=StageLayout)
+
+
+def _relative(cls: type[_S]) -> _S:
+    """The stage's layout relative to the inspection folder (``flight_images/...``)."""
+    return cls(Path(cls.stage))
+
+
+# Where the damage-cube links point by default, relative to the inspection folder.
+_IMAGE_DIR = _relative(ImagesLayout).images_dir.as_posix()
+_OVERLAY_DIR = _relative(DefectsLayout).overlays_dir.as_posix()
+_REPORT = _relative(ReportLayout).index.as_posix()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,10 +99,10 @@ class CubesConfig(HashedConfig):
     grown_width_mm: float = 0.1
     grown_area_fraction: float = 0.10
     if_unmeasured: int = 2
-    image_dir: str = "flight_images/images"
+    image_dir: str = _IMAGE_DIR
     default_image_ext: str = ".JPG"
-    overlay_dir: str = "defect_masks/overlays"
-    linked_report: str = "inspection_report/index.html"
+    overlay_dir: str = _OVERLAY_DIR
+    linked_report: str = _REPORT
 
     def __post_init__(self) -> None:
         for name in (

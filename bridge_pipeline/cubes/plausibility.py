@@ -20,6 +20,8 @@ from typing import Any
 
 import pandas as pd
 
+from bridge_pipeline.core.layout import BRIDGE_RECIPE_FILE, ElementsLayout
+
 __all__ = ["MAX_CRACK_WIDTH_MM", "Finding", "check_record"]
 
 MAX_CRACK_WIDTH_MM = 25.0
@@ -48,8 +50,8 @@ def _on_element(cubes: pd.DataFrame) -> Finding:
     )
     if not passed:
         text += (
-            "; the others are on no element: run element_labels (or add elements.yaml), and "
-            "check that the flight shows a bridge"
+            f"; the others are on no element: run {ElementsLayout.stage} (or add "
+            f"{BRIDGE_RECIPE_FILE}), and check that the flight shows a bridge"
         )
     return Finding("defects_on_elements", passed, text, {"on_element": on, "defects": n})
 

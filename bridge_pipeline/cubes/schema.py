@@ -32,6 +32,7 @@ from bridge_pipeline.core.contracts import (
     DEFECTS3D_COLUMNS,
     ELEMENT_CONDITION_COLUMNS,
     ELEMENT_CONDITION_SCHEMA,
+    ELEMENTS,
 )
 from bridge_pipeline.core.tables import require_columns
 
@@ -50,7 +51,6 @@ __all__ = [
     "to_csv_frame",
 ]
 
-_F = "f8"
 _XYZ = ("x", "y", "z")
 
 
@@ -73,15 +73,9 @@ DEFECTS3D_REQUIRED: tuple[str, ...] = tuple(
 )
 """Columns of ``defects3d.parquet`` the stage reads (the CRS columns are optional)."""
 
-ELEMENTS_REQUIRED: tuple[str, ...] = (
-    "element_id",
-    "name",
-    "type",
-    "aashto_element",
-    "unit",
-    "quantity",
-)
-"""Columns of ``elements.parquet`` the stage reads (bbox columns optional, for "ft")."""
+ELEMENTS_REQUIRED: tuple[str, ...] = ELEMENTS.required
+"""Columns of the element table the stage reads (the ELEMENTS contract's required ones;
+bbox columns optional, for "ft")."""
 
 PREVIOUS_REQUIRED: tuple[str, ...] = (
     "bridge_id",

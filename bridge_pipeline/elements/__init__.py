@@ -10,7 +10,6 @@ where the clouds overlap. See ``docs/elements.md``.
 
 from bridge_pipeline.elements.auto import BridgeFrame, auto_segment, estimate_frame
 from bridge_pipeline.elements.io import (
-    ELEMENTS_SUMMARY_FILE,
     ElementsResult,
     previous_in_frame,
     read_labelled,
@@ -36,7 +35,6 @@ from bridge_pipeline.elements.segment import (
 
 __all__ = [
     "AASHTO_BY_TYPE",
-    "ELEMENTS_SUMMARY_FILE",
     "BridgeFrame",
     "ElementLabel",
     "ElementsConfig",

@@ -6,10 +6,12 @@ the stage still writes its outputs, with every point off the bridge and no eleme
 its summary says ``"bridge_found": false`` and why (:func:`no_bridge_reason`). The later
 stages read that: no defect enters the record and no condition state is given.
 
-Outputs in ``out_dir`` (an empty folder the store swaps in): ``labelled_local.ply``,
-``labelled.las`` (LAS 1.4, ASPRS classes, extra dimension ``element_id``, CRS as WKT),
-``elements.parquet`` / ``elements.csv`` (element table), ``elements.json`` (summary),
-``preview_top.png`` and ``preview_side.png`` (points coloured by element).
+Outputs in ``out_dir`` (an empty folder the store swaps in; the file names are those of
+:class:`~bridge_pipeline.core.layout.ElementsLayout`): the labelled cloud in the local frame
+(PLY), the labelled cloud in the CRS (LAS 1.4, ASPRS classes, extra dimension
+``element_id``, CRS as WKT), the element table (Parquet and CSV, columns of
+:data:`~bridge_pipeline.core.contracts.ELEMENTS`), the summary (JSON) and two previews
+(top and side, points coloured by element).
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.core.contracts import ELEMENTS
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.core.layout import CloudLayout, ElementsLayout, SparseLayout
 from bridge_pipeline.elements.auto import AutoSegmentError
 from bridge_pipeline.elements.recipe import (
     ElementLabel,
@@ -41,7 +45,6 @@ from bridge_pipeline.elements.segment import (
 )
 
 __all__ = [
-    "ELEMENTS_SUMMARY_FILE",
     "EMPTY_ELEMENTS",
     "ElementsResult",
     "InspectionCloud",
@@ -52,15 +55,6 @@ __all__ = [
     "recipe_change",
     "run_elements",
 ]
-
-LABELLED_PLY = "labelled_local.ply"
-LABELLED_LAS = "labelled.las"
-TABLE_PARQUET = "elements.parquet"
-TABLE_CSV = "elements.csv"
-ELEMENTS_SUMMARY_FILE = "elements.json"
-PREVIEW_TOP = "preview_top.png"
-PREVIEW_SIDE = "preview_side.png"
-
 
 _PLY_DTYPE = np.dtype(
     [
@@ -133,18 +127,20 @@ def _write_ply(path: Path, xyz, normals, rgb, labels, cls) -> None:
         fh.write(rec.tobytes())
 
 
-def _labelled_records(path: Path) -> np.ndarray:
+def _labelled_records(path: ElementsLayout | Path) -> np.ndarray:
+    """The vertex records of a labelled PLY (the file, or the element stage's folder)."""
+    if isinstance(path, ElementsLayout) or Path(path).is_dir():
+        path = ElementsLayout.of(path).local_ply
     path = Path(path)
-    if path.is_dir():
-        path = path / LABELLED_PLY
     data = path.read_bytes()
     end = data.index(b"end_header\n") + len(b"end_header\n")
     n = int(next(ln.split()[-1] for ln in data[:end].decode().splitlines() if "vertex" in ln))
     return np.frombuffer(data, _PLY_DTYPE, count=n, offset=end)
 
 
-def read_labelled(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``xyz`` (n, 3) and ``element index`` (n,) of a ``labelled_local.ply`` (or its folder)."""
+def read_labelled(path: ElementsLayout | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``xyz`` (n, 3) and ``element index`` (n,) of the labelled local-frame PLY (the file,
+    or the element stage's folder or layout)."""
     rec = _labelled_records(path)
     return np.stack([rec["x"], rec["y"], rec["z"]], axis=1), rec["element_id"].astype(np.int32)
 
@@ -171,32 +167,36 @@ class InspectionCloud:
     source: str
 
 
-def read_inspection_cloud(elements_dir: Path | None, cloud_dir: Path) -> InspectionCloud:
-    """The labelled cloud of ``element_labels`` when there is one, else
-    ``georeferenced_cloud``'s ``cloud_local.ply``.
+def read_inspection_cloud(
+    elements_dir: ElementsLayout | Path | None, cloud_dir: CloudLayout | Path
+) -> InspectionCloud:
+    """The labelled cloud of ``element_labels`` when there is one (its element table read
+    through the :data:`~bridge_pipeline.core.contracts.ELEMENTS` contract), else
+    ``georeferenced_cloud``'s local-frame cloud.
 
     Raises
     ------
     FileNotFoundError
         When neither exists.
     """
-    if elements_dir is not None and (Path(elements_dir) / LABELLED_PLY).is_file():
-        rec = _labelled_records(Path(elements_dir))
+    elements = ElementsLayout.of(elements_dir) if elements_dir is not None else None
+    if elements is not None and elements.local_ply.is_file():
+        rec = _labelled_records(elements)
         return InspectionCloud(
             xyz=np.stack([rec["x"], rec["y"], rec["z"]], axis=1),
             element_index=rec["element_id"].astype(np.int64),
             rgb=np.stack([rec["red"], rec["green"], rec["blue"]], axis=1),
-            elements=pd.read_parquet(Path(elements_dir) / TABLE_PARQUET),
-            source="element_labels",
+            elements=ELEMENTS.read(elements.table),
+            source=ElementsLayout.stage,
         )
-    path = Path(cloud_dir) / "cloud_local.ply"
+    path = CloudLayout.of(cloud_dir).local_ply
     if not path.is_file():
-        raise FileNotFoundError(f"no cloud at {path}: run georeferenced_cloud first")
+        raise FileNotFoundError(f"no cloud at {path}: run {CloudLayout.stage} first")
     from bridge_pipeline.dense import read_ply
 
     xyz, _, rgb = read_ply(path)
     return InspectionCloud(
-        xyz, np.full(len(xyz), -1, np.int64), rgb, EMPTY_ELEMENTS, "georeferenced_cloud"
+        xyz, np.full(len(xyz), -1, np.int64), rgb, EMPTY_ELEMENTS, CloudLayout.stage
     )
 
 
@@ -220,19 +220,20 @@ def _write_las(path, xyz_crs, rgb, labels, cls, crs_wkt, offset_m) -> None:
         las.write(fh)
 
 
-def _georeference(sparse_dir: Path | None):
+def _georeference(sparse_dir: SparseLayout | Path | None):
+    """The sparse stage's georeference, or None (no folder, or no georeference in it)."""
     if sparse_dir is None:
         return None
     from bridge_pipeline.reconstruction.model import read_georeference
 
     try:
-        return read_georeference(Path(sparse_dir))
+        return read_georeference(SparseLayout.of(sparse_dir).dir)
     except FileNotFoundError:
         return None
 
 
 def previous_in_frame(
-    previous_dir: Path,
+    previous_dir: ElementsLayout | Path,
     previous_origin_crs_m: np.ndarray | None,
     current_origin_crs_m: np.ndarray | None,
 ) -> PreviousLabels:
@@ -241,9 +242,9 @@ def previous_in_frame(
     Both clouds are local frames of the same projected CRS, ``xyz_crs = xyz_local +
     origin``; the previous points become ``xyz + previous_origin - current_origin``.
     """
-    previous_dir = Path(previous_dir)
-    xyz, labels = read_labelled(previous_dir / LABELLED_PLY)
-    summary = json.loads((previous_dir / ELEMENTS_SUMMARY_FILE).read_text(encoding="utf-8"))
+    previous = ElementsLayout.of(previous_dir)
+    xyz, labels = read_labelled(previous.local_ply)
+    summary = json.loads(previous.summary.read_text(encoding="utf-8"))
     elements = [
         ElementLabel(e["element_id"], e["name"], e["type"], e["aashto_element"])
         for e in summary["elements"]
@@ -254,96 +255,66 @@ def previous_in_frame(
 
 
 def run_elements(
-    cloud_dir: Path,
-    sparse_dir: Path | None,
-    out_dir: Path,
+    cloud_dir: CloudLayout | Path,
+    sparse_dir: SparseLayout | Path | None,
+    out_dir: ElementsLayout | Path,
     *,
     recipe_path: Path | None = None,
     recipe_override: dict[str, Any] | str | None = None,
-    previous_dir: Path | None = None,
-    previous_sparse_dir: Path | None = None,
+    previous_dir: ElementsLayout | Path | None = None,
+    previous_sparse_dir: SparseLayout | Path | None = None,
     config: ElementsConfig | None = None,
 ) -> ElementsResult:
     """Segment the georeferenced cloud of one inspection into elements and write outputs.
 
     Parameters
     ----------
-    cloud_dir : Path
-        The ``georeferenced_cloud`` folder (``cloud_local.ply``).
-    sparse_dir : Path or None
-        The sparse stage folder (``georeference.json``); without it the LAS is written in
-        the local frame without a CRS.
-    out_dir : Path
+    cloud_dir : CloudLayout or Path
+        The ``georeferenced_cloud`` folder (its local-frame cloud).
+    sparse_dir : SparseLayout, Path or None
+        The sparse stage folder (its georeference); without it the LAS is written in the
+        local frame without a CRS.
+    out_dir : ElementsLayout or Path
         Empty folder to write into.
     recipe_path : Path, optional
         ``elements.yaml`` kept per bridge; used when it exists.
     recipe_override : dict or str, optional
         A whole recipe (e.g. from launchpad config); wins over ``recipe_path``.
-    previous_dir, previous_sparse_dir : Path, optional
+    previous_dir, previous_sparse_dir : ElementsLayout / SparseLayout or Path, optional
         The previous inspection's element folder and sparse folder, for carry-over.
     config : ElementsConfig, optional
     """
     from bridge_pipeline.dense import read_ply
 
     config = config or ElementsConfig()
-    cloud_dir, out_dir = Path(cloud_dir), Path(out_dir)
-    xyz, normals, rgb = read_ply(cloud_dir / "cloud_local.ply")
-    recipe: Recipe | None = None
-    recipe_source = None
-    if recipe_override:
-        recipe = parse_recipe(recipe_override, source="recipe_override")
-        recipe_source = "override"
-    elif recipe_path is not None and Path(recipe_path).exists():
-        recipe = load_recipe(recipe_path)
-        recipe_source = str(recipe_path)
+    cloud, out = CloudLayout.of(cloud_dir), ElementsLayout.of(out_dir)
+    previous = ElementsLayout.of(previous_dir) if previous_dir is not None else None
+    xyz, normals, rgb = read_ply(cloud.local_ply)
+    recipe, recipe_source = _choose_recipe(recipe_override, recipe_path)
     geo = _georeference(sparse_dir)
     origin = np.asarray(geo.origin_crs_m, float) if geo and geo.origin_crs_m else None
-    previous = None
-    if previous_dir is not None:
+    previous_labels = None
+    if previous is not None:
         pgeo = _georeference(previous_sparse_dir)
         porigin = np.asarray(pgeo.origin_crs_m, float) if pgeo and pgeo.origin_crs_m else None
-        previous = previous_in_frame(Path(previous_dir), porigin, origin)
+        previous_labels = previous_in_frame(previous, porigin, origin)
     no_bridge = None
     try:
-        seg = segment(xyz, normals, recipe=recipe, previous=previous, config=config)
+        seg = segment(xyz, normals, recipe=recipe, previous=previous_labels, config=config)
     except AutoSegmentError as exc:
         no_bridge = f"no bridge found in the point cloud: {exc}"
         seg = _no_elements(len(xyz))
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    k = len(seg.elements)
-    colours = _colours(seg.labels, k)
-    _write_ply(out_dir / LABELLED_PLY, xyz, normals, rgb, seg.labels, seg.class_code)
-    files = {"ply_local": LABELLED_PLY}
-    georef = bool(geo and geo.georeferenced and geo.crs_wkt and origin is not None)
-    xyz_crs = geo.to_crs(xyz) if georef else xyz
-    offset = np.round(origin) if georef else np.round(xyz.min(axis=0))
-    _write_las(
-        out_dir / LABELLED_LAS,
-        xyz_crs,
-        rgb,
-        seg.labels,
-        seg.class_code,
-        geo.crs_wkt if georef else None,
-        offset,
+    out.dir.mkdir(parents=True, exist_ok=True)
+    colours = _colours(seg.labels, len(seg.elements))
+    files, georef = _write_clouds(out, xyz, normals, rgb, seg, geo, origin)
+    files.update(_write_table(out, seg.table))
+    files.update(_write_previews(out, xyz, normals, seg, colours))
+    counts = (
+        np.bincount(seg.labels[seg.labels >= 0], minlength=len(seg.elements))
+        if seg.elements
+        else np.zeros(0, int)
     )
-    files["las"] = LABELLED_LAS
-    df = pd.DataFrame(seg.table) if seg.table else _EMPTY_TABLE
-    with atomic_file(out_dir / TABLE_PARQUET) as tmp:
-        df.to_parquet(tmp, index=False)
-    with atomic_file(out_dir / TABLE_CSV) as tmp:
-        df.to_csv(tmp, index=False)
-    files.update(table_parquet=TABLE_PARQUET, table_csv=TABLE_CSV)
-    _preview(xyz[:, :2], colours, out_dir / PREVIEW_TOP)
-    side_axis = np.array([1.0, 0.0])
-    if seg.method == "auto" or k:
-        from bridge_pipeline.elements.auto import estimate_frame
-
-        with contextlib.suppress(ValueError):
-            side_axis = estimate_frame(xyz, normals).axis
-    _preview(np.stack([xyz[:, :2] @ side_axis, xyz[:, 2]], axis=1), colours, out_dir / PREVIEW_SIDE)
-    files.update(preview_top=PREVIEW_TOP, preview_side=PREVIEW_SIDE)
-    counts = np.bincount(seg.labels[seg.labels >= 0], minlength=k) if k else np.zeros(0, int)
     summary = {
         "method": seg.method,
         "bridge_found": no_bridge is None,
@@ -351,10 +322,10 @@ def run_elements(
         "recipe_hash": recipe.hash if recipe else None,
         "recipe_source": recipe_source,
         "carry_over_share": round(seg.carry_over_share, 6),
-        "previous_dir": str(previous_dir) if previous_dir else None,
+        "previous_dir": str(previous.dir) if previous is not None else None,
         "point_count": len(xyz),
         "bridge_point_count": int((seg.labels >= 0).sum()),
-        "element_count": k,
+        "element_count": len(seg.elements),
         "georeferenced": georef,
         "config": dataclasses.asdict(config),
         "elements": [
@@ -363,8 +334,77 @@ def run_elements(
         ],
         "files": files,
     }
-    write_text_atomic(out_dir / ELEMENTS_SUMMARY_FILE, json.dumps(summary, indent=1))
-    return ElementsResult(out_dir=out_dir, summary=summary, table=seg.table)
+    write_text_atomic(out.summary, json.dumps(summary, indent=1))
+    return ElementsResult(out_dir=out.dir, summary=summary, table=seg.table)
+
+
+def _choose_recipe(
+    recipe_override: dict[str, Any] | str | None, recipe_path: Path | None
+) -> tuple[Recipe | None, str | None]:
+    """The recipe to segment with and where it came from: the override (``"override"``),
+    else the bridge's recipe file when it exists (its path), else none (automatic)."""
+    if recipe_override:
+        return parse_recipe(recipe_override, source="recipe_override"), "override"
+    if recipe_path is not None and Path(recipe_path).exists():
+        return load_recipe(recipe_path), str(recipe_path)
+    return None, None
+
+
+def _write_clouds(
+    out: ElementsLayout, xyz, normals, rgb, seg: Segmentation, geo, origin
+) -> tuple[dict[str, str], bool]:
+    """The labelled cloud as PLY (local frame, m) and LAS (the CRS when the georeference
+    places the model, else the local frame); the summary's file entries and whether the
+    LAS is georeferenced."""
+    _write_ply(out.local_ply, xyz, normals, rgb, seg.labels, seg.class_code)
+    georef = bool(geo and geo.georeferenced and geo.crs_wkt and origin is not None)
+    xyz_crs = geo.to_crs(xyz) if georef else xyz
+    offset = np.round(origin) if georef else np.round(xyz.min(axis=0))
+    _write_las(
+        out.las,
+        xyz_crs,
+        rgb,
+        seg.labels,
+        seg.class_code,
+        geo.crs_wkt if georef else None,
+        offset,
+    )
+    return {"ply_local": out.local_ply.name, "las": out.las.name}, georef
+
+
+def _element_frame(rows: list[dict]) -> pd.DataFrame:
+    """The element table in the columns and order of the ELEMENTS contract."""
+    df = pd.DataFrame(rows) if rows else _EMPTY_TABLE
+    missing = [c for c in ELEMENTS.columns if c not in df.columns]
+    if missing:
+        raise ValueError(f"{ELEMENTS.name}: the segmentation gave no column(s) {missing}")
+    return df.loc[:, list(ELEMENTS.columns)]
+
+
+def _write_table(out: ElementsLayout, rows: list[dict]) -> dict[str, str]:
+    """The element table as Parquet and CSV; the summary's file entries."""
+    df = _element_frame(rows)
+    with atomic_file(out.table) as tmp:
+        df.to_parquet(tmp, index=False)
+    with atomic_file(out.csv) as tmp:
+        df.to_csv(tmp, index=False)
+    return {"table_parquet": out.table.name, "table_csv": out.csv.name}
+
+
+def _write_previews(
+    out: ElementsLayout, xyz, normals, seg: Segmentation, colours
+) -> dict[str, str]:
+    """Top view (x, y) and side view (along the bridge axis, z) of the points coloured by
+    element; the summary's file entries."""
+    _preview(xyz[:, :2], colours, out.preview_top)
+    side_axis = np.array([1.0, 0.0])
+    if seg.method == "auto" or seg.elements:
+        from bridge_pipeline.elements.auto import estimate_frame
+
+        with contextlib.suppress(ValueError):
+            side_axis = estimate_frame(xyz, normals).axis
+    _preview(np.stack([xyz[:, :2] @ side_axis, xyz[:, 2]], axis=1), colours, out.preview_side)
+    return {"preview_top": out.preview_top.name, "preview_side": out.preview_side.name}
 
 
 def _no_elements(n: int) -> Segmentation:
@@ -378,7 +418,8 @@ def _no_elements(n: int) -> Segmentation:
     )
 
 
-# The element table's columns (segment.element_table), for a table with no rows.
+# The element table with no rows: every column of the contract (segment.element_table
+# writes them in the contract's order), each in the dtype a table with rows has.
 _EMPTY_TABLE = pd.DataFrame(
     {
         "element_index": pd.Series(dtype="int64"),
@@ -388,15 +429,16 @@ _EMPTY_TABLE = pd.DataFrame(
         **{c: pd.Series(dtype=float) for c in ("quantity", "quantity_metric")},
         "metric_unit": pd.Series(dtype=str),
         "point_count": pd.Series(dtype="int64"),
+        **{f"bbox_{end}_{ax}_m": pd.Series(dtype=float) for ax in "xyz" for end in ("min", "max")},
     }
 )
 
 
-def no_bridge_reason(elements_dir: str | Path | None) -> str | None:
+def no_bridge_reason(elements_dir: ElementsLayout | str | Path | None) -> str | None:
     """Why the element stage found no bridge, or None (a bridge, or no such stage)."""
     if elements_dir is None:
         return None
-    path = Path(elements_dir) / ELEMENTS_SUMMARY_FILE
+    path = ElementsLayout.of(elements_dir).summary
     if not path.is_file():
         return None
     summary = json.loads(path.read_text(encoding="utf-8"))
@@ -405,10 +447,10 @@ def no_bridge_reason(elements_dir: str | Path | None) -> str | None:
     return str(summary.get("no_bridge_reason") or "no bridge found in the point cloud")
 
 
-def recipe_change(labelled_dir: str | Path, recipe_path: str | Path) -> str | None:
+def recipe_change(labelled_dir: ElementsLayout | str | Path, recipe_path: str | Path) -> str | None:
     """Why a labelled inspection no longer matches the bridge's recipe file, or None.
 
-    ``labelled_dir`` is the output of :func:`run_elements` (its ``elements.json`` records
+    ``labelled_dir`` is the output of :func:`run_elements` (its summary records
     the recipe used and its hash); ``recipe_path`` the bridge's ``elements.yaml`` as it
     is now. A recipe written, removed, or edited so that it parses to other steps or
     names (not a comment or whitespace) changes the labels; a run whose recipe came from
@@ -416,7 +458,7 @@ def recipe_change(labelled_dir: str | Path, recipe_path: str | Path) -> str | No
     folder has no summary (never labelled: nothing to compare).
     """
     try:
-        summary = json.loads((Path(labelled_dir) / ELEMENTS_SUMMARY_FILE).read_text("utf-8"))
+        summary = json.loads(ElementsLayout.of(labelled_dir).summary.read_text("utf-8"))
     except (OSError, ValueError):
         return None
     if summary.get("recipe_source") == "override":

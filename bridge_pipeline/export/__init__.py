@@ -1,9 +1,9 @@
 """BIM and GIS exports of an inspection's damage record (pure domain code, no dagster).
 
-Inputs: ``element_labels`` (``elements.parquet``, ``labelled_local.ply``), the damage cubes
-(``damage_cubes/damage_cubes.parquet``, table contract section 2), optionally the element
-condition record (``element_conditions.parquet``, section 3), and the georeference of the
-sparse stage. Outputs:
+Inputs: ``element_labels`` (the element table and the labelled cloud), the damage cubes
+(``damage_cubes``, table contract section 2), optionally the element condition record
+(section 3), the georeference of the sparse stage, and the bridge's name
+(:func:`flight_bridge_name`). Outputs:
 
 - :func:`write_ifc`: one IFC 4.3 ADD2 file (bridge, bridge parts, elements with convex-hull
   bodies and AASHTO quantities, each defect an ``IfcSurfaceFeature`` DEFECT adhered to its
@@ -16,6 +16,7 @@ sparse stage. Outputs:
 Every writer writes atomically (:mod:`bridge_pipeline.core.atomic`).
 """
 
+from bridge_pipeline.export._common import flight_bridge_name
 from bridge_pipeline.export.gis import element_footprints, write_geojson, write_geopackage
 from bridge_pipeline.export.ifc import IfcSummary, write_ifc
 from bridge_pipeline.export.revit import (
@@ -30,6 +31,7 @@ __all__ = [
     "TABLE_5_1_COLUMNS",
     "IfcSummary",
     "element_footprints",
+    "flight_bridge_name",
     "safe_csv_text",
     "write_geojson",
     "write_geopackage",

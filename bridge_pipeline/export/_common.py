@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
+import os
 import uuid
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -17,6 +19,8 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.contracts import DAMAGE_CUBE_COLUMNS
+from bridge_pipeline.core.landing import read_flight_json
+from bridge_pipeline.core.layout import ImagesLayout
 from bridge_pipeline.core.tables import require_columns
 from bridge_pipeline.core.units import FT_PER_M, IN_PER_M, M_PER_FT
 
@@ -31,6 +35,7 @@ __all__ = [
     "check_epsg",
     "cube_axes",
     "cube_positions_local",
+    "flight_bridge_name",
     "geo_info",
     "json_text",
     "lonlat_from_crs",
@@ -48,6 +53,8 @@ CUBE_AXIS_COLUMNS = ("u_x", "u_y", "u_z", "v_x", "v_y", "v_z", "w_x", "w_y", "w_
 # damage_cubes.parquet's columns the exports read: the contract's, less the CRS polyline
 # (the exports draw the cube, not the polyline)
 CUBE_COLUMNS = tuple(c for c in DAMAGE_CUBE_COLUMNS if c != "polyline_crs_m")
+
+log = logging.getLogger("bridge_pipeline.export")
 
 _UUID_NAMESPACE = uuid.UUID("5b0a3c1e-7d2f-4c8e-9a61-2f0b8e6d4c11")
 
@@ -231,3 +238,25 @@ def check_epsg(cubes: pd.DataFrame, epsg: int) -> None:
             f"the damage cubes are in EPSG {sorted(codes)} but the georeference is EPSG:{epsg}; "
             "pass the georeference of the same inspection"
         )
+
+
+def flight_bridge_name(images: ImagesLayout | str | os.PathLike[str], bridge_id: str) -> str:
+    """The bridge's name for people: ``bridge_name`` of the upload's flight file, kept by
+    ``flight_images`` (its folder or layout), for the IFC's ``IfcBridge`` LongName and the
+    report's title.
+
+    ``bridge_id`` when the inspection gives no name: no flight file, no or a blank
+    ``bridge_name``, or a file that no longer reads (logged as a warning).
+    """
+    path = ImagesLayout.of(images).flight_json
+    if not path.is_file():
+        return bridge_id
+    try:
+        flight = read_flight_json(path)
+    except (OSError, ValueError) as exc:
+        log.warning(
+            "no bridge name from %s (%s): the bridge id %s stands for it", path, exc, bridge_id
+        )
+        return bridge_id
+    name = flight.get("bridge_name")
+    return name.strip() if isinstance(name, str) and name.strip() else bridge_id

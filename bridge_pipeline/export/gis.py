@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.export._common import (
     GeoInfo,
     check_epsg,
@@ -384,7 +385,7 @@ def _create_core(con: sqlite3.Connection, geo: GeoInfo) -> None:
                 "EPSG",
                 geo.epsg,
                 _wkt1(crs),
-                "projected CRS of the inspection (georeference.json)",
+                f"projected CRS of the inspection ({SparseLayout(Path()).georeference.name})",
                 geo.crs_wkt or crs.to_wkt(),
             )
         )

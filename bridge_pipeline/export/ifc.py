@@ -83,6 +83,7 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file
+from bridge_pipeline.core.layout import CubesLayout, ElementsLayout
 from bridge_pipeline.export._common import (
     CUBE_AXIS_COLUMNS,
     CUBE_POSITION_COLUMNS,
@@ -626,7 +627,7 @@ def _points_by_element(
     if len(xyz) != len(idx):
         raise ValueError(
             f"points_xyz_local has {len(xyz)} points but point_element_index has {len(idx)} "
-            "labels; pass the two arrays of the same labelled_local.ply"
+            f"labels; pass the two arrays of the same {ElementsLayout(Path()).local_ply.name}"
         )
     keep = idx >= 0
     xyz, idx = xyz[keep], idx[keep].astype(np.int64)
@@ -671,6 +672,8 @@ def write_ifc(
         The sparse stage's georeference. ``None`` or not georeferenced: no map
         conversion (the summary's ``georeferenced`` is False and a note says why).
     bridge_id, bridge_name, inspection_date : str
+        ``bridge_name`` is the ``IfcBridge``'s LongName (the name the upload's flight
+        file gives, :func:`~bridge_pipeline.export.flight_bridge_name`);
         ``inspection_date`` as ``YYYY-MM-DD``.
     element_conditions : DataFrame, optional
         ``element_conditions.parquet`` (contract section 3): each element row becomes the
@@ -687,87 +690,21 @@ def write_ifc(
         A table lacks a contract column, the point arrays do not match, or
         ``out_path`` does not end in ``.ifc``.
     """
-    out_path = Path(out_path)
-    if out_path.suffix.lower() != ".ifc":
-        raise ValueError(f"out_path {out_path} must end in .ifc (STEP physical file)")
-    require_columns(elements, ("element_index", "element_id", "name", "type"), "elements")
-    require_columns(
-        cubes,
-        (
-            "defect_uid",
-            "element_id",
-            *CUBE_POSITION_COLUMNS,
-            *CUBE_AXIS_COLUMNS,
-            "dim_length_m",
-            "dim_width_m",
-            "dim_depth_m",
-        ),
-        "cubes",
-    )
+    out_path = _checked_out_path(out_path)
+    _check_tables(elements, cubes)
     by_element = _points_by_element(points_xyz_local, point_element_index)
     geo = geo_info(georeference)
-    notes: list[str] = []
-
-    types = set(elements["type"].astype(str))
-    w = _Writer(bridge_id=str(bridge_id), inspection_date=str(inspection_date))
-    w.project(
-        bridge_name=str(bridge_name or ""),
-        bridge_type="GIRDER" if types & {"girder", "box_girder"} else "NOTDEFINED",
+    w, notes = _start_file(
+        elements,
+        georeference,
+        geo,
+        bridge_id=bridge_id,
+        bridge_name=bridge_name,
+        inspection_date=inspection_date,
     )
-    w.add_pset(
-        w.bridge,
-        INSPECTION_PSET,
-        {
-            "bridge_id": bridge_id,
-            "bridge_name": bridge_name,
-            "inspection_date": inspection_date,
-            "epsg": geo.epsg if geo else None,
-            "crs_name": geo.crs_name if geo else None,
-            "origin_easting_m": float(geo.origin_crs_m[0]) if geo else None,
-            "origin_northing_m": float(geo.origin_crs_m[1]) if geo else None,
-            "origin_height_m": float(geo.origin_crs_m[2]) if geo else None,
-            "frame": "local: CRS coordinates minus the origin, metres (x east, y north, z up)",
-            "source": "bridge_pipeline",
-        },
-    )
-    if geo is not None:
-        w.georeference(geo)
-    else:
-        why = getattr(georeference, "message", "") if georeference is not None else ""
-        notes.append(
-            "not georeferenced: no IfcMapConversion; coordinates are the local frame in metres"
-            + (f" ({why})" if why else "")
-        )
-
-    cond_by_id: dict[str, list[dict]] = {}
-    if element_conditions is not None and len(element_conditions):
-        require_columns(element_conditions, ("element_id", "aashto_defect"), "element_conditions")
-        for r in records(element_conditions):
-            cond_by_id.setdefault(str(r.get("element_id") or ""), []).append(r)
-
-    hosts: dict[str, Any] = {}
-    kinds = {"hull": 0, "bbox": 0, "none": 0}
-    for row in records(elements):
-        idx = py_value(row.get("element_index"))
-        pts = by_element.get(int(idx), np.zeros((0, 3))) if idx is not None else np.zeros((0, 3))
-        eid = str(row.get("element_id") or "")
-        ent, kind = w.element(row, pts, cond_by_id.get(eid, []))
-        kinds[kind] += 1
-        if eid:
-            hosts.setdefault(eid, ent)
-
-    unassigned = 0
-    for row in records(cubes):
-        if any(row.get(c) is None for c in CUBE_POSITION_COLUMNS):
-            raise ValueError(
-                f"damage cube {row.get('defect_uid')!r} has no centre "
-                f"({', '.join(CUBE_POSITION_COLUMNS)}); the damage_cubes stage must place each cube"
-            )
-        host = hosts.get(str(row.get("element_id") or ""))
-        if host is None:
-            host = w.unassigned_host()
-            unassigned += 1
-        w.defect(row, host)
+    conditions = _conditions_by_element(element_conditions)
+    hosts, kinds = _add_elements(w, elements, by_element, conditions)
+    unassigned = _add_defects(w, cubes, hosts)
     if unassigned:
         notes.append(
             f"{unassigned} defect(s) without a known element adhere to the proxy "
@@ -803,3 +740,126 @@ def write_ifc(
         summary.georeferenced,
     )
     return summary
+
+
+def _checked_out_path(out_path: str | os.PathLike[str]) -> Path:
+    """``out_path`` as a Path; ``ValueError`` unless it ends in ``.ifc``."""
+    out_path = Path(out_path)
+    if out_path.suffix.lower() != ".ifc":
+        raise ValueError(f"out_path {out_path} must end in .ifc (STEP physical file)")
+    return out_path
+
+
+def _check_tables(elements: pd.DataFrame, cubes: pd.DataFrame) -> None:
+    """``ValueError`` naming the contract columns the element table or the cubes lack."""
+    require_columns(elements, ("element_index", "element_id", "name", "type"), "elements")
+    require_columns(
+        cubes,
+        (
+            "defect_uid",
+            "element_id",
+            *CUBE_POSITION_COLUMNS,
+            *CUBE_AXIS_COLUMNS,
+            "dim_length_m",
+            "dim_width_m",
+            "dim_depth_m",
+        ),
+        "cubes",
+    )
+
+
+def _start_file(
+    elements: pd.DataFrame,
+    georeference: Any,
+    geo: GeoInfo | None,
+    *,
+    bridge_id: str,
+    bridge_name: str,
+    inspection_date: str,
+) -> tuple[_Writer, list[str]]:
+    """A new file with the project, site, bridge and its parts, the inspection's property
+    set and (when ``geo`` places the model) the map conversion; the notes so far."""
+    notes: list[str] = []
+    types = set(elements["type"].astype(str))
+    w = _Writer(bridge_id=str(bridge_id), inspection_date=str(inspection_date))
+    w.project(
+        bridge_name=str(bridge_name or ""),
+        bridge_type="GIRDER" if types & {"girder", "box_girder"} else "NOTDEFINED",
+    )
+    w.add_pset(
+        w.bridge,
+        INSPECTION_PSET,
+        {
+            "bridge_id": bridge_id,
+            "bridge_name": bridge_name,
+            "inspection_date": inspection_date,
+            "epsg": geo.epsg if geo else None,
+            "crs_name": geo.crs_name if geo else None,
+            "origin_easting_m": float(geo.origin_crs_m[0]) if geo else None,
+            "origin_northing_m": float(geo.origin_crs_m[1]) if geo else None,
+            "origin_height_m": float(geo.origin_crs_m[2]) if geo else None,
+            "frame": "local: CRS coordinates minus the origin, metres (x east, y north, z up)",
+            "source": "bridge_pipeline",
+        },
+    )
+    if geo is not None:
+        w.georeference(geo)
+    else:
+        why = getattr(georeference, "message", "") if georeference is not None else ""
+        notes.append(
+            "not georeferenced: no IfcMapConversion; coordinates are the local frame in metres"
+            + (f" ({why})" if why else "")
+        )
+    return w, notes
+
+
+def _conditions_by_element(element_conditions: pd.DataFrame | None) -> dict[str, list[dict]]:
+    """The element condition rows (element and element-defect rows) by ``element_id``;
+    ``ValueError`` when the table lacks the columns that key them."""
+    cond_by_id: dict[str, list[dict]] = {}
+    if element_conditions is not None and len(element_conditions):
+        require_columns(element_conditions, ("element_id", "aashto_defect"), "element_conditions")
+        for r in records(element_conditions):
+            cond_by_id.setdefault(str(r.get("element_id") or ""), []).append(r)
+    return cond_by_id
+
+
+def _add_elements(
+    w: _Writer,
+    elements: pd.DataFrame,
+    by_element: dict[int, np.ndarray],
+    cond_by_id: dict[str, list[dict]],
+) -> tuple[dict[str, Any], dict[str, int]]:
+    """One IFC element per row of the element table, its body from its points (local
+    frame, m); the first element of each ``element_id`` (the defects' hosts) and the
+    count of each kind of body."""
+    hosts: dict[str, Any] = {}
+    kinds = {"hull": 0, "bbox": 0, "none": 0}
+    for row in records(elements):
+        idx = py_value(row.get("element_index"))
+        pts = by_element.get(int(idx), np.zeros((0, 3))) if idx is not None else np.zeros((0, 3))
+        eid = str(row.get("element_id") or "")
+        ent, kind = w.element(row, pts, cond_by_id.get(eid, []))
+        kinds[kind] += 1
+        if eid:
+            hosts.setdefault(eid, ent)
+    return hosts, kinds
+
+
+def _add_defects(w: _Writer, cubes: pd.DataFrame, hosts: dict[str, Any]) -> int:
+    """One ``IfcSurfaceFeature`` DEFECT per damage cube, adhered to its element's host
+    (or the "Unassigned defects" proxy); the number of unassigned defects."""
+    unassigned = 0
+    for row in records(cubes):
+        if any(row.get(c) is None for c in CUBE_POSITION_COLUMNS):
+            raise ValueError(
+                f"damage cube {row.get('defect_uid')!r} has no centre "
+                f"({', '.join(CUBE_POSITION_COLUMNS)}); the {CubesLayout.stage} stage must "
+                "place each cube"
+            )
+        host = hosts.get(str(row.get("element_id") or ""))
+        if host is None:
+            host = w.unassigned_host()
+            unassigned += 1
+        w.defect(row, host)
+    return unassigned

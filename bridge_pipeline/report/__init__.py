@@ -15,7 +15,7 @@ Inputs are the tables of ``damage_cubes/`` (``docs/cubes.md``) and ``element_lab
 (``docs/elements.md``). See ``docs/viewer.md``.
 """
 
-from bridge_pipeline.report.stage import EXPORT_FILES, ReportResult, export_links, run_report
+from bridge_pipeline.report.stage import ReportResult, export_links, run_report
 from bridge_pipeline.report.summary import (
     CONDITIONS_REQUIRED,
     REPORT_CUBES_REQUIRED,
@@ -36,7 +36,6 @@ __all__ = [
     "CONDITIONS_REQUIRED",
     "CUBE_BLUE",
     "CUBE_REQUIRED",
-    "EXPORT_FILES",
     "PREVIOUS_COLOUR",
     "REPORT_CUBES_REQUIRED",
     "ReportResult",

@@ -23,6 +23,7 @@ import pandas as pd
 
 from bridge_pipeline.core.aashto import AASHTO_DEFECTS, CONDITION_STATE_NAMES
 from bridge_pipeline.core.atomic import write_text_atomic
+from bridge_pipeline.core.layout import BRIDGE_RECIPE_FILE, MappingLayout
 from bridge_pipeline.cubes.schema import require_columns
 from bridge_pipeline.report._html import (
     CS_COLOURS,
@@ -70,6 +71,8 @@ CONDITIONS_REQUIRED: tuple[str, ...] = (
 """Element-condition columns the report needs (``note`` is shown when present)."""
 
 THUMB_MAX_PX = 360
+# where the page sends a reader for more, relative to the inspection folder
+_MAPPING = MappingLayout(Path(MappingLayout.stage))
 _MISSING = {"", "none", "nan", "<na>", "null"}
 
 _CSS = """
@@ -304,7 +307,7 @@ def _candidates_section(candidates: pd.DataFrame | None) -> str:
     head += ["Photos detecting / seeing", "Why unconfirmed"]
     more = (
         f'<p class="muted">{len(records) - MAX_CANDIDATE_ROWS} more in '
-        "mapped_defects/candidates.parquet.</p>"
+        f"{_MAPPING.candidates.as_posix()}.</p>"
         if len(records) > MAX_CANDIDATE_ROWS
         else ""
     )
@@ -542,6 +545,7 @@ def write_report(
     max_worst: int = 12,
     candidates: pd.DataFrame | None = None,
     no_bridge: str | None = None,
+    bridge_name: str | None = None,
 ) -> Path:
     """Write the inspection summary of one inspection as a self-contained HTML file.
 
@@ -570,11 +574,14 @@ def write_report(
     max_worst : int, default 12
         Number of worst defects shown with a card.
     candidates : DataFrame, optional
-        ``mapped_defects/candidates.parquet``: detections the photos did not confirm,
+        The mapped defects' candidates: detections the photos did not confirm,
         listed as unconfirmed and kept out of every count and condition state.
     no_bridge : str, optional
         Why the element stage found no bridge in the flight: said at the top of the page,
         which then explains the empty record.
+    bridge_name : str, optional
+        The bridge's name, for the page's title (the bridge id without it); the header
+        still shows the bridge id.
 
     Returns
     -------
@@ -600,12 +607,43 @@ def write_report(
         prev = sorted({str(v) for v in cubes["previous_inspection_date"] if not _missing(v)})
         previous_date = ", ".join(prev) if prev else None
     thumbs = {str(k): Path(v) for k, v in (thumbnails or {}).items()}
-    crs, where = _crs_line(cubes)
+    meta = _meta(bridge_id, inspection_date, previous_date, cubes, candidates, no_bridge)
+    meta_rows = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in meta)
+    page = _page(
+        title=text(f"Bridge {bridge_name or bridge_id}: inspection {inspection_date}"),
+        meta_rows=meta_rows,
+        alert=_no_bridge_alert(no_bridge),
+        conditions=_condition_table(conditions, _defect_names(cubes)),
+        growth=_growth_section(cubes, previous_date),
+        worst=f"{_worst_section(cubes, thumbs, max_worst)}\n{_all_defects(cubes)}",
+        candidates=_candidates_section(candidates),
+        links=_links_html(links),
+    )
+    path = write_text_atomic(out_path, page)
+    log.info("report %s: %d defects, %d condition rows", path, len(cubes), len(conditions))
+    return path
+
+
+def _defect_names(cubes: pd.DataFrame) -> dict[int, str]:
+    """AASHTO defect number -> the name the cubes give it (where they give one)."""
     defect_names: dict[int, str] = {}
     if "aashto_defect_name" in cubes.columns:
         for num, name in zip(cubes["aashto_defect"], cubes["aashto_defect_name"], strict=True):
             if not _missing(num) and not _missing(name):
                 defect_names[int(num)] = str(name)
+    return defect_names
+
+
+def _meta(
+    bridge_id: str,
+    inspection_date: str,
+    previous_date: str | None,
+    cubes: pd.DataFrame,
+    candidates: pd.DataFrame | None,
+    no_bridge: str | None,
+) -> list[tuple[str, str]]:
+    """The header table's rows, (label, HTML): bridge, dates, CRS, location, counts."""
+    crs, where = _crs_line(cubes)
     cs = pd.to_numeric(cubes["condition_state"], errors="coerce")
     types = [cube_type(r) for r in cubes.to_dict("records")]
     by_type = ", ".join(f"{types.count(t)} {t}" for t in ("crack", "spall", "other") if t in types)
@@ -646,25 +684,46 @@ def write_report(
     )
     if no_bridge:
         meta.insert(4, ("Bridge elements", f"none: {text(no_bridge)}"))
-    meta_rows = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in meta)
-    alert = (
+    return meta
+
+
+def _no_bridge_alert(no_bridge: str | None) -> str:
+    """The warning at the top of the page when the element stage found no bridge."""
+    if not no_bridge:
+        return ""
+    return (
         f'<p class="alert" id="no-bridge"><b>No bridge found in this flight.</b> '
         f"{text(no_bridge)}. The inspection has no damage cubes and no condition states; "
         "what the detector marked is listed under the unconfirmed candidates. Check that "
         "the upload is of a bridge and that the flight looked under the deck, or name the "
-        "elements in the bridge's elements.yaml.</p>"
-        if no_bridge
-        else ""
+        f"elements in the bridge's {BRIDGE_RECIPE_FILE}.</p>"
     )
-    link_html = (
+
+
+def _links_html(links: Sequence[tuple[str, str]]) -> str:
+    """The list of links to the viewer and the export files (hrefs already checked)."""
+    if not links:
+        return '<p class="muted">No links given.</p>'
+    return (
         "<ul>"
         + "".join(f'<li><a href="{h}">{text(label)}</a></li>' for label, h in links)
         + "</ul>"
-        if links
-        else '<p class="muted">No links given.</p>'
     )
-    title = text(f"Bridge {bridge_id}: inspection {inspection_date}")
-    page = f"""<!DOCTYPE html>
+
+
+def _page(
+    *,
+    title: str,
+    meta_rows: str,
+    alert: str,
+    conditions: str,
+    growth: str,
+    worst: str,
+    candidates: str,
+    links: str,
+) -> str:
+    """The whole HTML page around its sections (each already HTML)."""
+    return f"""<!DOCTYPE html>
 <html lang="en">
 <head>
 <meta charset="utf-8">
@@ -685,29 +744,28 @@ def write_report(
 <p class="muted">National Bridge Elements: quantity in each condition state (CS1 Good, CS2 Fair,
 CS3 Poor, CS4 Severe; AASHTO Manual for Bridge Element Inspection). Element-defect rows are
 indented under their element.</p>
-{_condition_table(conditions, defect_names)}
+{conditions}
 </section>
 <section id="growth">
 <h2>Growth since the last inspection</h2>
-{_growth_section(cubes, previous_date)}
+{growth}
 </section>
 <section id="worst">
 <h2>Worst defects</h2>
 <p class="muted">Highest condition state first, then widest crack, largest area, longest.</p>
-{_worst_section(cubes, thumbs, max_worst)}
-{_all_defects(cubes)}
+{worst}
 </section>
 <section id="candidates">
 <h2>Unconfirmed candidates</h2>
 <p class="muted">Detections that too few of the photos seeing their spot at adequate
-resolution show, or that lie on no bridge element (mapped_defects/mapping.json states the
+resolution show, or that lie on no bridge element ({_MAPPING.summary.as_posix()} states the
 rule; each row says why). They are not defects of the record: not in the damage cubes, the
 condition states or the exports. Review them in the photos.</p>
-{_candidates_section(candidates)}
+{candidates}
 </section>
 <section id="links">
 <h2>Viewer and export files</h2>
-{link_html}
+{links}
 </section>
 <footer>Written by bridge_pipeline.report from the damage cubes and the element condition
 record of this inspection. Quantities and states are as computed from the photos; an
@@ -715,6 +773,3 @@ inspector should review them.</footer>
 </body>
 </html>
 """
-    path = write_text_atomic(out_path, page)
-    log.info("report %s: %d defects, %d condition rows", path, len(cubes), len(conditions))
-    return path

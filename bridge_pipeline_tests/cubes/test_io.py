@@ -156,3 +156,59 @@ def test_defects3d_read_back_from_parquet(tmp_path):
     )
     pd.testing.assert_frame_equal(res.cubes, direct.cubes)
     assert res.cubes["images"][0] == ["A", "B"]
+
+
+def test_tables_follow_their_contracts_through_layouts(tmp_path):
+    from bridge_pipeline.core.contracts import DAMAGE_CUBES, ELEMENT_CONDITIONS
+    from bridge_pipeline.core.layout import CubesLayout
+
+    lay = CubesLayout(tmp_path / "damage_cubes")
+    files = write_cubes(_result(), lay)
+    assert files["cubes_parquet"] == lay.table and files["summary"] == lay.summary
+    # the writer's columns are the contracts', in order, in Parquet and CSV alike
+    assert DAMAGE_CUBES.columns == DAMAGE_CUBE_COLUMNS
+    assert ELEMENT_CONDITIONS.columns == ELEMENT_CONDITION_COLUMNS
+    assert tuple(pq.read_schema(lay.table).names) == DAMAGE_CUBES.columns
+    assert tuple(pq.read_schema(lay.conditions).names) == ELEMENT_CONDITIONS.columns
+    assert tuple(pd.read_csv(lay.csv).columns) == DAMAGE_CUBES.columns
+    assert tuple(pd.read_csv(lay.conditions_csv).columns) == ELEMENT_CONDITIONS.columns
+    assert read_damage_cubes(lay).uid_high_water == 2
+    assert len(read_element_conditions(lay)) == len(read_element_conditions(lay.dir))
+    # a table that does not follow its contract fails where it is read, naming the column
+    pd.read_parquet(lay.table).drop(columns=["condition_state"]).to_parquet(lay.table)
+    with pytest.raises(ValueError, match="condition_state"):
+        read_damage_cubes(lay)
+
+
+def test_photo_files_by_name_maps_the_defect_stage_names_to_catalogue_paths(tmp_path):
+    from bridge_pipeline.core.layout import ImagesLayout, PhotoId
+    from bridge_pipeline.cubes import photo_files_by_name
+
+    images = ImagesLayout(tmp_path / "flight_images")
+    assert photo_files_by_name(images) == {}  # no catalogue: no photo known
+    images.dir.mkdir()
+    # two photos of the same file name in two folders, and one at the top
+    files = ["a/DJI_0001.JPG", "b/DJI_0001.JPG", "DJI_0002.jpeg"]
+    pd.DataFrame({"file": files, "sha256": ["0"] * 3}).to_parquet(images.catalogue)
+    got = photo_files_by_name(images.dir)
+    assert got == {"a__DJI_0001": "a/DJI_0001.JPG", "b__DJI_0001": "b/DJI_0001.JPG",
+                   "DJI_0002": "DJI_0002.jpeg"}  # fmt: skip
+    assert all(PhotoId(f).name in got for f in files)
+    # build_damage_cubes links each defect's best image to its photo with it
+    rows = [
+        defect("M0001", crack_line(at(2, 0, 4.5), (1, 0, 0), 0.6), images=("b__DJI_0001",)),
+        defect("M0002", crack_line(at(8, 0, 4.5), (1, 0, 0), 0.3), images=("DJI_0009",)),
+    ]
+    res = build_damage_cubes(
+        defects_frame(rows),
+        bridge_id="B1",
+        inspection_date="2024-05-01",
+        georeference=georef(),
+        elements=elements_frame(),
+        image_suffix=got,
+    )
+    assert list(res.cubes["original_image"]) == [
+        "flight_images/images/b/DJI_0001.JPG",
+        "flight_images/images/DJI_0009.JPG",  # not in the catalogue: the default suffix
+    ]
+    assert res.cubes["detected_image"][0] == "defect_masks/overlays/b__DJI_0001.jpg"

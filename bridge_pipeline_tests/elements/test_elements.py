@@ -199,6 +199,12 @@ def test_run_elements_outputs(tmp_path):
     _, lab2 = read_labelled(out)
     assert np.array_equal(np.asarray(las.element_id), lab2)
     assert res.summary["method"] == "auto"
+    # the element table is written in the contract's columns and order
+    from bridge_pipeline.core.contracts import ELEMENTS
+
+    table = ELEMENTS.read(out / "elements.parquet")
+    assert tuple(table.columns) == ELEMENTS.columns and len(table) == len(res.table)
+    assert tuple(__import__("pandas").read_csv(out / "elements.csv").columns) == ELEMENTS.columns
     # an edited recipe file wins and its hash goes into the summary
     (tmp_path / "elements.yaml").write_text(
         "steps:\n  - {op: gmm, name: part, k: 2}\nlabels:\n  part.0: {type: deck}\n"
@@ -218,14 +224,15 @@ labels:
 
 
 def test_recipe_change_says_when_the_labels_no_longer_match_the_file(tmp_path):
-    from bridge_pipeline.elements import ELEMENTS_SUMMARY_FILE, parse_recipe, recipe_change
+    from bridge_pipeline.core.layout import ElementsLayout
+    from bridge_pipeline.elements import parse_recipe, recipe_change
 
     out, recipe = tmp_path / "element_labels", tmp_path / "elements.yaml"
     out.mkdir()
 
     def labelled(source, rhash):
         summary = {"recipe_source": source, "recipe_hash": rhash}
-        (out / ELEMENTS_SUMMARY_FILE).write_text(json.dumps(summary))
+        ElementsLayout(out).summary.write_text(json.dumps(summary))
 
     assert recipe_change(tmp_path / "never", recipe) is None  # never labelled
     labelled(None, None)  # automatic labels, no file
@@ -269,13 +276,27 @@ def test_a_flight_over_terrain_finds_no_bridge_and_says_why(tmp_path):
     assert (labels == -1).all() and len(labels) == len(xyz)
     table = __import__("pandas").read_parquet(out / "elements.parquet")
     assert table.empty and {"element_index", "element_id", "aashto_element"} <= set(table)
+    from bridge_pipeline.core.contracts import ELEMENTS
+
+    assert tuple(table.columns) == ELEMENTS.columns  # an empty table follows the contract too
+    assert table["bbox_min_x_m"].dtype == float and table["point_count"].dtype == "int64"
 
 
 def test_a_bridge_cloud_is_a_bridge(tmp_path):
-    from bridge_pipeline.elements.io import no_bridge_reason
+    from bridge_pipeline.core.layout import CloudLayout, ElementsLayout
+    from bridge_pipeline.elements.io import no_bridge_reason, read_inspection_cloud
 
     _, xyz, nrm, _ = _cloud("slab")
     _write_cloud(tmp_path / "cloud", xyz, nrm)
-    res = run_elements(tmp_path / "cloud", None, tmp_path / "out")
+    # the entry point takes the stages' layouts as well as their folders
+    out = ElementsLayout(tmp_path / "out")
+    res = run_elements(CloudLayout(tmp_path / "cloud"), None, out)
+    assert res.out_dir == out.dir and res.files["las"] == out.las
     assert res.summary["bridge_found"] is True and res.summary["no_bridge_reason"] is None
     assert no_bridge_reason(tmp_path / "out") is None and no_bridge_reason(None) is None
+    assert no_bridge_reason(out) is None
+    cloud = read_inspection_cloud(out, CloudLayout(tmp_path / "cloud"))
+    assert cloud.source == "element_labels" and len(cloud.xyz) == len(xyz)
+    assert list(cloud.elements["element_id"]) == [r["element_id"] for r in res.table]
+    plain = read_inspection_cloud(None, tmp_path / "cloud")
+    assert plain.source == "georeferenced_cloud" and (plain.element_index == -1).all()

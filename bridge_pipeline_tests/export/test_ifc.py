@@ -367,3 +367,66 @@ def test_bad_inputs_raise_value_errors(tmp_path, bridge):
     with pytest.raises(ValueError, match="no centre"):
         _write(tmp_path, bridge, cubes=cubes)
     assert not (tmp_path / "bridge.ifc").exists()  # nothing half-written
+
+
+def _flight(tmp_path, **fields):
+    """A ``flight_images`` stage folder whose flight file holds ``fields``."""
+    from bridge_pipeline.core.layout import ImagesLayout
+
+    images = ImagesLayout(tmp_path / "flight_images")
+    images.dir.mkdir(parents=True, exist_ok=True)
+    images.flight_json.write_text(json.dumps(fields), encoding="utf-8")
+    return images
+
+
+def test_flight_bridge_name_falls_back_to_the_bridge_id(tmp_path):
+    from bridge_pipeline.export import flight_bridge_name
+
+    named = _flight(tmp_path / "a", bridge_name="  Main Street over Red River ", epsg=32633)
+    assert flight_bridge_name(named, "BR-0042") == "Main Street over Red River"
+    assert flight_bridge_name(named.dir, "BR-0042") == "Main Street over Red River"
+    assert flight_bridge_name(_flight(tmp_path / "b", epsg=32633), "BR-0042") == "BR-0042"
+    assert flight_bridge_name(_flight(tmp_path / "c", bridge_name=" "), "BR-0042") == "BR-0042"
+    assert flight_bridge_name(_flight(tmp_path / "d", bridge_name=7), "BR-0042") == "BR-0042"
+    assert flight_bridge_name(tmp_path / "none", "BR-0042") == "BR-0042"  # no flight file
+    broken = _flight(tmp_path / "e")
+    broken.flight_json.write_text("{not json", encoding="utf-8")
+    assert flight_bridge_name(broken, "BR-0042") == "BR-0042"
+
+
+def test_the_flight_files_bridge_name_is_the_ifc_bridges_long_name(tmp_path, bridge):
+    from bridge_pipeline.export import flight_bridge_name
+
+    images = _flight(tmp_path, bridge_name="Main Street over Red River")
+    s = write_ifc(
+        tmp_path / "named.ifc",
+        elements=bridge["elements"],
+        points_xyz_local=bridge["xyz"],
+        point_element_index=bridge["labels"],
+        cubes=bridge["cubes"],
+        georeference=bridge["georeference"],
+        bridge_id="BR-0042",
+        bridge_name=flight_bridge_name(images, "BR-0042"),
+        inspection_date="2026-05-01",
+    )
+    model = ifcopenshell.open(str(s.path))  # kept: its entities live in it
+    (ifc_bridge,) = model.by_type("IfcBridge")
+    assert ifc_bridge.Name == "BR-0042" and ifc_bridge.LongName == "Main Street over Red River"
+    pset = ifcopenshell.util.element.get_psets(ifc_bridge)["BP_Inspection"]
+    assert pset["bridge_id"] == "BR-0042" and pset["bridge_name"] == "Main Street over Red River"
+    # without a name in the flight file the bridge id stands for it
+    images.flight_json.write_text(json.dumps({"epsg": 32633}), encoding="utf-8")
+    s2 = write_ifc(
+        tmp_path / "unnamed.ifc",
+        elements=bridge["elements"],
+        points_xyz_local=bridge["xyz"],
+        point_element_index=bridge["labels"],
+        cubes=bridge["cubes"],
+        georeference=bridge["georeference"],
+        bridge_id="BR-0042",
+        bridge_name=flight_bridge_name(images, "BR-0042"),
+        inspection_date="2026-05-01",
+    )
+    model2 = ifcopenshell.open(str(s2.path))
+    (ifc_bridge,) = model2.by_type("IfcBridge")
+    assert ifc_bridge.LongName == "BR-0042"

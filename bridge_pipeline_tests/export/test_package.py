@@ -17,6 +17,7 @@ def test_public_api():
         "TABLE_5_1_COLUMNS",
         "IfcSummary",
         "element_footprints",
+        "flight_bridge_name",
         "safe_csv_text",
         "write_geojson",
         "write_geopackage",
@@ -75,3 +76,41 @@ def test_writers_accept_tables_read_back_from_parquet(tmp_path, bridge):
     fp = export.element_footprints(elements, bridge["xyz"], bridge["labels"])
     export.write_geopackage(tmp_path / "g.gpkg", cubes, fp, geo)
     export.write_geojson(tmp_path / "g.geojson", cubes)
+
+
+def test_the_exports_read_the_columns_the_cube_writer_writes_both_the_contracts(tmp_path, bridge):
+    """CUBE_COLUMNS (what the exporters read), the cube stage's writer and the table
+    contract name the same columns in the same order: one definition, in core.contracts."""
+    from bridge_pipeline.core.contracts import DAMAGE_CUBES
+    from bridge_pipeline.cubes import DAMAGE_CUBE_COLUMNS, write_cubes
+    from bridge_pipeline.export._common import (
+        CUBE_AXIS_COLUMNS,
+        CUBE_COLUMNS,
+        CUBE_POSITION_COLUMNS,
+    )
+    from bridge_pipeline_tests.cubes.test_io import _result
+
+    assert DAMAGE_CUBES.columns == DAMAGE_CUBE_COLUMNS
+    assert tuple(c for c in DAMAGE_CUBES.columns if c != "polyline_crs_m") == CUBE_COLUMNS
+    assert set(CUBE_POSITION_COLUMNS) | set(CUBE_AXIS_COLUMNS) <= set(CUBE_COLUMNS)
+    files = write_cubes(_result(), tmp_path / "damage_cubes")
+    written = pd.read_parquet(files["cubes_parquet"])
+    assert tuple(written.columns) == DAMAGE_CUBES.columns
+    assert [c for c in written.columns if c in CUBE_COLUMNS] == list(CUBE_COLUMNS)
+    # and what the writer wrote is what the exporters take
+    summary = export.write_ifc(
+        tmp_path / "w.ifc",
+        elements=bridge["elements"],
+        points_xyz_local=bridge["xyz"],
+        point_element_index=bridge["labels"],
+        cubes=written,
+        georeference=None,
+        bridge_id="B1",
+        bridge_name="",
+        inspection_date="2024-05-01",
+    )
+    assert summary.defect_count == len(written)
+    text = export.write_revit_csv(
+        tmp_path / "w.csv", written, point_cloud_file="x.las", georeference=None
+    )
+    assert len(text.read_text(encoding="utf-8").splitlines()) == len(written) + 1

@@ -373,7 +373,7 @@ def test_a_changed_earlier_inspection_makes_the_later_ones_baseline_stale(world,
 def test_editing_a_bridges_recipe_reruns_its_labelled_inspections(world, instance):
     import json
 
-    from bridge_pipeline.elements import ELEMENTS_SUMMARY_FILE
+    from bridge_pipeline.core.layout import ElementsLayout
 
     world["run"](stand_in(), A, ["element_labels"])
     world["run"](stand_in(), A, sorted({a for a, _ in world["scan"]().pairs()}))
@@ -381,7 +381,7 @@ def test_editing_a_bridges_recipe_reruns_its_labelled_inspections(world, instanc
     # what the real asset leaves in the store: automatic labels, no recipe
     labelled = world["store"] / A[0] / A[1] / "element_labels"
     labelled.mkdir(parents=True, exist_ok=True)
-    (labelled / ELEMENTS_SUMMARY_FILE).write_text(
+    ElementsLayout(labelled).summary.write_text(
         json.dumps({"recipe_source": None, "recipe_hash": None})
     )
     assert pairs(world["scan"]()) == set()
@@ -406,3 +406,37 @@ def test_editing_a_bridges_recipe_reruns_its_labelled_inspections(world, instanc
     assert [r.partition_key.keys_by_dimension["bridge"] for r in req.run_requests] == ["BR-1"]
     plan = plan_backfill(instance, defs, world["landing"], Scope())
     assert [str(s.key) for s in plan.steps] == ["BR-1/2026-04-01"]
+
+
+def test_every_asset_has_its_own_code_version_from_its_domain():
+    from bridge_pipeline.orchestration.versions import code_versions
+
+    versions = code_versions()
+    real = {k.to_user_string(): REAL_GRAPH.get(k).code_version for k in TARGETS}
+    assert real == versions
+    assert len(set(versions.values())) == len(versions)  # no two assets share one
+
+
+def test_the_ifc_writers_code_version_reruns_exactly_ifc_export_and_what_follows(
+    world, monkeypatch
+):
+    from bridge_pipeline.export import ifc
+    from bridge_pipeline.orchestration.versions import code_versions
+
+    before = code_versions()
+    monkeypatch.setattr(ifc, "CODE_VERSION", f"{ifc.CODE_VERSION}-changed")
+    after = code_versions()
+    assert {k for k in after if after[k] != before[k]} == {"ifc_export"}
+
+    def downstream(name: str) -> set[str]:
+        out, todo = set(), [AssetKey(name)]
+        while todo:
+            k = todo.pop()
+            out.add(k.to_user_string())
+            todo.extend(REAL_GRAPH.get(k).child_keys)
+        return out
+
+    expected = downstream("ifc_export")
+    assert "damage_cubes" not in expected and "revit_csv" not in expected
+    scan = world["scan"](stand_in(ifc_export=after["ifc_export"]))
+    assert pairs(scan) == {(n, p) for n in expected for p in ("BR-1|2026-04-01", "BR-2|2026-04-01")}

@@ -201,3 +201,96 @@ def test_a_flight_with_no_bridge_says_so_at_the_top(tmp_path, inspection):
     escaped = why.replace("<", "&lt;").replace(">", "&gt;")
     assert ["Bridge elements", f"none: {escaped}"] in rows(head)
     assert 'id="no-bridge"' not in report(tmp_path, inspection).read_text()
+
+
+def test_the_title_names_the_bridge_and_falls_back_to_its_id(tmp_path, inspection):
+    page = report(tmp_path, inspection, bridge_name="Main Street over Red River").read_text()
+    title = "Bridge Main Street over Red River: inspection 2024-05-01"
+    assert f"<title>{title}</title>" in page and f"<h1>{title}</h1>" in page
+    head = dict(r for r in rows(page.split("</header>")[0]) if len(r) == 2)
+    assert head["Bridge"] == "B1"  # the header keeps the bridge id
+    plain = write_report(
+        tmp_path / "plain.html",
+        bridge_id="B1",
+        inspection_date="2024-05-01",
+        cubes=inspection.cubes,
+        conditions=inspection.conditions,
+    ).read_text()
+    assert "<title>Bridge B1: inspection 2024-05-01</title>" in plain
+    assert plain == report(tmp_path, inspection, bridge_name=None).read_text()
+
+
+def _photo_table(images: list[str]):
+    """A defect table (the DEFECTS contract) with one 40 x 30 px box per photo."""
+    import pandas as pd
+
+    from bridge_pipeline.core.contracts import DEFECTS
+
+    rows = []
+    for image in images:
+        row = {c: 0 for c in DEFECTS.columns}
+        row.update(image=image, defect_id=1, type="crack", contour_xy_px=[[0, 0]])
+        row.update(bbox_x_px=380, bbox_y_px=285, bbox_w_px=40, bbox_h_px=30)
+        rows.append(row)
+    return pd.DataFrame(rows, columns=list(DEFECTS.columns))
+
+
+def test_run_report_reads_the_stages_through_their_layouts(tmp_path, inspection):
+    import open3d as o3d
+    import pandas as pd
+
+    from bridge_pipeline.core.layout import InspectionLayout, PhotoId
+    from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
+    from bridge_pipeline.report import export_links, run_report
+
+    store = LocalArtifactStore(tmp_path / "store")
+    lay = InspectionLayout(store, InspectionKey("B1", "2024-05-01"))
+    # the cloud (no element labels), the export files, and overlays of photos in folders
+    lay.cloud.dir.mkdir(parents=True)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(inspection.xyz))
+    pcd.colors = o3d.utility.Vector3dVector(inspection.rgb / 255.0)
+    o3d.io.write_point_cloud(str(lay.cloud.local_ply), pcd)
+    for path in (lay.cubes.csv, lay.ifc.ifc(lay.key), lay.gis.gpkg(lay.key)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("x")
+    worst = worst_defects(inspection.cubes)["defect_key"].tolist()
+    photos = [PhotoId(f"flight{i % 2}/DJI_0001.JPG") for i in range(len(worst))]
+    lay.defects.overlays_dir.mkdir(parents=True)
+    img = np.zeros((600, 800, 3), np.uint8)
+    for photo in photos[:2]:  # the same file name in two folders: two overlays
+        cv2.imwrite(str(lay.defects.overlay(photo)), img)
+    _photo_table([p.name for p in photos[:2]]).to_parquet(lay.defects.table)
+    mapped = pd.DataFrame(
+        {
+            "defect_key": worst,
+            "best_image": [p.name for p in photos],
+            "best_image_defect_id": [1] * len(worst),
+        }
+    )
+    links = export_links(lay)
+    assert links == export_links(lay.dir)  # the inspection's folder works too
+    assert links == {
+        "Damage cubes (CSV)": "../damage_cubes/damage_cubes.csv",
+        "IFC 4.3 model": "../ifc_export/B1_2024-05-01.ifc",
+        "GeoPackage": "../gis_layers/B1_2024-05-01.gpkg",
+    }
+    res = run_report(
+        lay.report,
+        bridge_id="B1",
+        inspection_date="2024-05-01",
+        cubes=inspection.cubes,
+        conditions=inspection.conditions,
+        mapped=mapped,
+        defects_dir=lay.defects,
+        cloud_dir=lay.cloud,
+        files=links,
+        bridge_name="Main Street over Red River",
+    )
+    assert res.report == lay.report.index and res.viewer == lay.report.viewer
+    assert res.points == len(inspection.xyz)
+    # every defect whose best photo has an overlay got a thumbnail (both folders' photos)
+    assert res.thumbnails == len(worst)
+    assert len(list(lay.report.thumbnails_dir.iterdir())) == len(worst)
+    page = lay.report.index.read_text(encoding="utf-8")
+    assert "<title>Bridge Main Street over Red River: inspection 2024-05-01</title>" in page
+    assert re.findall(r'<a href="([^"]*)">', page) == ["viewer.html", *links.values()]

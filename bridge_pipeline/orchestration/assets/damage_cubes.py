@@ -1,6 +1,7 @@
 """Asset ``damage_cubes``: the report's damage cubes, AASHTO states, ids kept over years.
 
-A thin adapter over :func:`bridge_pipeline.cubes.build_damage_cubes`. Defects are matched
+A thin adapter over :func:`bridge_pipeline.cubes.build_damage_cubes` (the photo behind each
+defect's best image from :func:`bridge_pipeline.cubes.photo_files_by_name`). Defects are matched
 to the latest earlier inspection of the same bridge that has damage cubes (found through
 the store; its key is in the metadata): a matched defect keeps its id and reports its
 growth. A rerun of an earlier inspection does not mark this one stale by itself
@@ -21,54 +22,44 @@ from dagster import (
 )
 from pydantic import Field
 
+from bridge_pipeline.core.contracts import ELEMENTS
+from bridge_pipeline.core.layout import CubesLayout, ElementsLayout
 from bridge_pipeline.cubes import (
     CUBES_PRESETS,
     build_damage_cubes,
+    photo_files_by_name,
     read_damage_cubes,
     write_cubes,
 )
 from bridge_pipeline.cubes.plausibility import check_record
 from bridge_pipeline.elements.io import no_bridge_reason
 from bridge_pipeline.mapping import read_defects3d
-from bridge_pipeline.orchestration.assets.defect_masks import output_names
-from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
-from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
-from bridge_pipeline.orchestration.assets.mapped_defects import STAGE as MAPPED_STAGE
+from bridge_pipeline.orchestration.assets.element_labels import element_labels
+from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.assets.mapped_defects import mapped_defects
-from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.reconstruction import read_georeference
 
-STAGE = "damage_cubes"
-
 
 class DamageCubesConfig(Config):
     preset: str = Field(default="default", description=f"one of {sorted(CUBES_PRESETS)}")
 
 
-def _image_files(images_dir) -> dict[str, str]:
-    """Mask name (as ``defect_masks`` names photos) -> the photo's file in the catalogue."""
-    cat = images_dir / "catalogue.parquet"
-    if not cat.is_file():
-        return {}
-    files = list(pd.read_parquet(cat)["file"])
-    return dict(zip(output_names(files), files, strict=True))
-
-
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("damage_cubes"),
-    deps=[mapped_defects],
+    op_tags=stage_op_tags(CubesLayout.stage),
+    deps=[mapped_defects, element_labels, sparse_reconstruction, flight_images],
     code_version=f"2-{CUBES_PRESETS['default'].hash[:8]}",
     group_name="damage",
     kinds={"parquet", "csv"},
     check_specs=[
         AssetCheckSpec(
             "defects_on_elements",
-            asset="damage_cubes",
+            asset=CubesLayout.stage,
             blocking=False,
             description="At least half the defects lie on a bridge element; a failure means "
             "the record's defects are on no element (element_labels not run, or no bridge in "
@@ -76,7 +67,7 @@ def _image_files(images_dir) -> dict[str, str]:
         ),
         AssetCheckSpec(
             "crack_widths_plausible",
-            asset="damage_cubes",
+            asset=CubesLayout.stage,
             blocking=False,
             description="At most 5 % of the cracks read wider than 25 mm or finer than half "
             "the photos' resolution across them; a failure means widths, and the condition "
@@ -91,32 +82,27 @@ def damage_cubes(
     context: AssetExecutionContext, config: DamageCubesConfig, store: StoreResource
 ) -> MaterializeResult:
     cfg = preset_with_overrides(CUBES_PRESETS, config.preset)
-    key = inspection_key(context)
-    st = store.get()
-    defects = read_defects3d(st.stage_dir(key, MAPPED_STAGE))
-    el_dir = st.stage_dir(key, ELEMENTS_STAGE)
-    elements = (
-        pd.read_parquet(el_dir / "elements.parquet") if st.has_stage(key, ELEMENTS_STAGE) else None
-    )
-    prev = st.previous_inspection(key, (STAGE,))
+    lay = store.layout(inspection_key(context))
+    defects = read_defects3d(lay.mapping)
+    labelled = lay.has(ElementsLayout)
+    prev = lay.previous(CubesLayout)
     try:
         result = build_damage_cubes(
             defects,
-            bridge_id=key.bridge,
-            inspection_date=key.date,
-            georeference=read_georeference(st.stage_dir(key, SPARSE_STAGE)),
-            elements=elements,
-            previous=read_damage_cubes(st.stage_dir(prev, STAGE)) if prev else None,
+            bridge_id=lay.key.bridge,
+            inspection_date=lay.key.date,
+            georeference=read_georeference(lay.sparse),
+            elements=ELEMENTS.read(lay.elements.table) if labelled else None,
+            previous=read_damage_cubes(prev.cubes) if prev else None,
             config=cfg,
-            image_suffix=_image_files(st.stage_dir(key, IMAGES_STAGE)),
-            no_bridge=no_bridge_reason(el_dir) if st.has_stage(key, ELEMENTS_STAGE) else None,
+            image_suffix=photo_files_by_name(lay.images),
+            no_bridge=no_bridge_reason(lay.elements) if labelled else None,
         )
     except ValueError as exc:
         raise Failure(f"damage cubes: {exc}", allow_retries=False) from exc
-    with st.write_stage(key, STAGE) as out:
+    with lay.writing(CubesLayout) as out:
         write_cubes(result, out)
     s = result.summary
-    folder = st.stage_dir(key, STAGE)
     c = result.cubes
     worst = c.sort_values(["condition_state", "max_width_mm"], ascending=False).head(10)
     checks = [
@@ -133,7 +119,7 @@ def damage_cubes(
         check_results=checks,
         metadata={
             "defects": len(c),
-            "previous_inspection": str(prev) if prev else "none (baseline)",
+            "previous_inspection": str(prev.key) if prev else "none (baseline)",
             "status": MetadataValue.json(
                 {k: int(v) for k, v in c["status"].value_counts().items()}
             ),
@@ -147,10 +133,10 @@ def damage_cubes(
             "elements_in_record": int(result.conditions["aashto_defect"].isna().sum()),
             "worst": MetadataValue.md(_worst_md(worst)),
             "config": f"{config.preset} ({cfg.hash[:8]})",
-            "damage_cubes": MetadataValue.path(str(folder / "damage_cubes.parquet")),
-            "element_conditions": MetadataValue.path(str(folder / "element_conditions.parquet")),
+            "damage_cubes": MetadataValue.path(str(lay.cubes.table)),
+            "element_conditions": MetadataValue.path(str(lay.cubes.conditions)),
             "unassigned": int(s.get("unassigned", 0)),
-            "bridge": s.get("no_bridge") or "found (element_labels)",
+            "bridge": s.get("no_bridge") or f"found ({ElementsLayout.stage})",
         },
     )
 

@@ -24,19 +24,22 @@ from dagster import (
 )
 from pydantic import Field
 
-from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
-from bridge_pipeline.orchestration.assets.dense_reconstruction import (
-    CLOUD_STAGE,
-    georeferenced_cloud,
+from bridge_pipeline.core.layout import (
+    BRIDGE_RECIPE_FILE,
+    ElementsLayout,
+    SparseLayout,
 )
-from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
+from bridge_pipeline.orchestration.assets.dense_reconstruction import georeferenced_cloud
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 
-STAGE = "element_labels"
-RECIPE_FILE = "elements.yaml"
+# kept for importers of these names (orchestration/jobs.py used them)
+STAGE = ElementsLayout.stage
+RECIPE_FILE = BRIDGE_RECIPE_FILE
 
 
 class ElementLabelsConfig(Config):
@@ -51,15 +54,15 @@ class ElementLabelsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("element_labels"),
-    deps=[georeferenced_cloud],
+    op_tags=stage_op_tags(ElementsLayout.stage),
+    deps=[georeferenced_cloud, sparse_reconstruction],
     code_version=f"3-{ElementsConfig().hash[:8]}",
     group_name="elements",
     kinds={"las", "parquet"},
     check_specs=[
         AssetCheckSpec(
             "bridge_found",
-            asset="element_labels",
+            asset=ElementsLayout.stage,
             blocking=False,
             description="The cloud shows a bridge: a deck top above the terrain with its "
             "soffit under it, or a recipe (elements.yaml) names the elements. A failure means "
@@ -73,30 +76,30 @@ class ElementLabelsConfig(Config):
 def element_labels(
     context: AssetExecutionContext, config: ElementLabelsConfig, store: StoreResource
 ) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
-    recipe_path = st.root / key.bridge / RECIPE_FILE
-    prev = st.previous_inspection(key, (STAGE, SPARSE_STAGE)) if config.carry_over else None
+    lay = store.layout(inspection_key(context))
+    prev = lay.previous(ElementsLayout, SparseLayout) if config.carry_over else None
     try:
-        with st.write_stage(key, STAGE) as out:
+        with lay.writing(ElementsLayout) as out:
             result = run_elements(
-                st.stage_dir(key, CLOUD_STAGE),
-                st.stage_dir(key, SPARSE_STAGE),
+                lay.cloud,
+                lay.sparse,
                 out,
-                recipe_path=recipe_path,
+                recipe_path=lay.recipe,
                 recipe_override=config.recipe_yaml or None,
-                previous_dir=st.stage_dir(prev, STAGE) if prev else None,
-                previous_sparse_dir=st.stage_dir(prev, SPARSE_STAGE) if prev else None,
+                previous_dir=prev.elements if prev else None,
+                previous_sparse_dir=prev.sparse if prev else None,
                 config=ElementsConfig(),
             )
     except RecipeError as exc:
         raise Failure(f"element recipe: {exc}", allow_retries=False) from exc
     s = result.summary
-    folder = st.stage_dir(key, STAGE)
     previews = {
-        name: image_md(folder / s["files"][name], title=name)
-        for name in ("preview_top", "preview_side")
-        if name in s.get("files", {}) and (folder / s["files"][name]).is_file()
+        name: image_md(path, title=name)
+        for name, path in (
+            ("preview_top", lay.elements.preview_top),
+            ("preview_side", lay.elements.preview_side),
+        )
+        if path.is_file()
     }
     reason = s.get("no_bridge_reason")
     found = AssetCheckResult(
@@ -112,15 +115,15 @@ def element_labels(
             "method": s.get("method", ""),
             "recipe_source": s.get("recipe_source") or "none (automatic)",
             "recipe_hash": s.get("recipe_hash") or "",
-            "recipe_file": str(recipe_path),
-            "previous_inspection": str(prev) if prev else "none",
+            "recipe_file": str(lay.recipe),
+            "previous_inspection": str(prev.key) if prev else "none",
             "carry_over_share": float(s.get("carry_over_share") or 0.0),
             "points": int(s.get("point_count", 0)),
             "bridge_points": int(s.get("bridge_point_count", 0)),
             "elements": int(s.get("element_count", 0)),
             "element_table": MetadataValue.md(_table_md(result.table)),
             **previews,
-        }
+        },
     )
 
 

@@ -3,33 +3,47 @@
 A thin adapter over :func:`bridge_pipeline.report.run_report`: ``index.html`` (element
 condition record, growth, worst defects with thumbnails, links to the exports) and
 ``viewer.html`` (cloud by element, damage cubes, click for properties, filters, the
-previous inspection's cubes behind a toggle). Both open offline by double-click.
+previous inspection's cubes behind a toggle). Both open offline by double-click. The
+summary's title names the bridge as the upload does (``flight.json``'s ``bridge_name``),
+else by its id.
 """
 
 from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, asset
 
+from bridge_pipeline.core.layout import CubesLayout, ElementsLayout, ReportLayout
 from bridge_pipeline.cubes import read_damage_cubes, read_element_conditions
+from bridge_pipeline.export import flight_bridge_name
 from bridge_pipeline.mapping import read_candidates, read_defects3d
-from bridge_pipeline.orchestration.assets.damage_cubes import STAGE as CUBES_STAGE
-from bridge_pipeline.orchestration.assets.defect_masks import STAGE as DEFECTS_STAGE
-from bridge_pipeline.orchestration.assets.dense_reconstruction import CLOUD_STAGE
-from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
+from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
+from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
+from bridge_pipeline.orchestration.assets.dense_reconstruction import georeferenced_cloud
+from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.exports import gis_layers, ifc_export, revit_csv
-from bridge_pipeline.orchestration.assets.mapped_defects import STAGE as MAPPED_STAGE
-from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.assets.mapped_defects import mapped_defects
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.reconstruction import read_georeference
 from bridge_pipeline.report import export_links, run_report
 
-STAGE = "inspection_report"
-
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("inspection_report"),
-    deps=[ifc_export, revit_csv, gis_layers],
+    op_tags=stage_op_tags(ReportLayout.stage),
+    deps=[
+        flight_images,
+        defect_masks,
+        sparse_reconstruction,
+        georeferenced_cloud,
+        element_labels,
+        mapped_defects,
+        damage_cubes,
+        ifc_export,
+        revit_csv,
+        gis_layers,
+    ],
     code_version="3",
     group_name="exports",
     kinds={"html"},
@@ -37,39 +51,33 @@ STAGE = "inspection_report"
     "worst defects) and a WebGL viewer of the cloud with the damage cubes.",
 )
 def inspection_report(context: AssetExecutionContext, store: StoreResource) -> MaterializeResult:
-    key = inspection_key(context)
-    st = store.get()
-    cubes_dir = st.stage_dir(key, CUBES_STAGE)
-    prev = st.previous_inspection(key, (CUBES_STAGE,))
-    geo = read_georeference(st.stage_dir(key, SPARSE_STAGE))
-    with st.write_stage(key, STAGE) as out:
+    lay = store.layout(inspection_key(context))
+    prev = lay.previous(CubesLayout)
+    geo = read_georeference(lay.sparse)
+    with lay.writing(ReportLayout) as out:
         result = run_report(
             out,
-            bridge_id=key.bridge,
-            inspection_date=key.date,
-            cubes=read_damage_cubes(cubes_dir).damage_cubes,
-            conditions=read_element_conditions(cubes_dir),
-            mapped=read_defects3d(st.stage_dir(key, MAPPED_STAGE)),
-            candidates=read_candidates(st.stage_dir(key, MAPPED_STAGE)),
-            defects_dir=st.stage_dir(key, DEFECTS_STAGE),
-            cloud_dir=st.stage_dir(key, CLOUD_STAGE),
-            elements_dir=st.stage_dir(key, ELEMENTS_STAGE)
-            if st.has_stage(key, ELEMENTS_STAGE)
-            else None,
+            bridge_id=lay.key.bridge,
+            inspection_date=lay.key.date,
+            cubes=read_damage_cubes(lay.cubes).damage_cubes,
+            conditions=read_element_conditions(lay.cubes),
+            mapped=read_defects3d(lay.mapping),
+            candidates=read_candidates(lay.mapping),
+            defects_dir=lay.defects,
+            cloud_dir=lay.cloud,
+            elements_dir=lay.elements if lay.has(ElementsLayout) else None,
             origin_crs_m=geo.origin_crs_m if geo.georeferenced else None,
-            previous_cubes=read_damage_cubes(st.stage_dir(prev, CUBES_STAGE)).damage_cubes
-            if prev
-            else None,
-            previous_date=prev.date if prev else None,
-            files=export_links(st.stage_dir(key, STAGE).parent),
+            previous_cubes=read_damage_cubes(prev.cubes).damage_cubes if prev else None,
+            previous_date=prev.key.date if prev else None,
+            files=export_links(lay),
+            bridge_name=flight_bridge_name(lay.images, lay.key.bridge),
         )
-    folder = st.stage_dir(key, STAGE)
     return MaterializeResult(
         metadata={
-            "report": MetadataValue.path(str(folder / "index.html")),
-            "viewer": MetadataValue.path(str(folder / "viewer.html")),
+            "report": MetadataValue.path(str(lay.report.index)),
+            "viewer": MetadataValue.path(str(lay.report.viewer)),
             "thumbnails": result.thumbnails,
             "points_in_viewer": min(result.points, 300_000),
-            "previous_inspection": str(prev) if prev else "none",
+            "previous_inspection": str(prev.key) if prev else "none",
         }
     )
