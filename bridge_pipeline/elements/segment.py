@@ -23,7 +23,18 @@ from bridge_pipeline.elements.auto import (
 )
 from bridge_pipeline.elements.recipe import AASHTO_BY_TYPE, ElementLabel, Recipe, RecipeError
 
-__all__ = ["ElementsConfig", "PreviousLabels", "Segmentation", "element_table", "segment"]
+__all__ = [
+    "CODE_VERSION",
+    "ElementsConfig",
+    "PreviousLabels",
+    "Segmentation",
+    "element_table",
+    "segment",
+]
+
+# Bumped when a change of code changes the element labels and the element table: part of the
+# asset's code version (orchestration/versions.py).
+CODE_VERSION = "elements-3"
 
 log = logging.getLogger("bridge_pipeline.elements")
 

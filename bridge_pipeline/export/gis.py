@@ -52,6 +52,7 @@ from bridge_pipeline.export._common import (
 )
 
 __all__ = [
+    "CODE_VERSION",
     "GPKG_APPLICATION_ID",
     "GPKG_USER_VERSION",
     "element_footprints",
@@ -59,6 +60,10 @@ __all__ = [
     "write_geojson",
     "write_geopackage",
 ]
+
+# Bumped when a change of code changes what the GeoPackage and GeoJSON writer writes: part of the
+# asset's code version (orchestration/versions.py).
+CODE_VERSION = "gis-1"
 
 GPKG_APPLICATION_ID = 0x47504B47  # "GPKG"
 GPKG_USER_VERSION = 10300  # GeoPackage 1.3.0

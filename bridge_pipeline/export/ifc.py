@@ -99,6 +99,7 @@ from bridge_pipeline.export._common import (
 )
 
 __all__ = [
+    "CODE_VERSION",
     "DEFECT_PSET",
     "ELEMENT_IFC_CLASSES",
     "ELEMENT_PSET",
@@ -109,6 +110,10 @@ __all__ = [
     "compound_angle",
     "write_ifc",
 ]
+
+# Bumped when a change of code changes what the IFC writer writes: part of the
+# asset's code version (orchestration/versions.py).
+CODE_VERSION = "ifc-1"
 
 log = logging.getLogger("bridge_pipeline.export")
 

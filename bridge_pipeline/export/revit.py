@@ -53,7 +53,11 @@ from bridge_pipeline.export._common import (
     require_columns,
 )
 
-__all__ = ["REVIT_COLUMNS", "TABLE_5_1_COLUMNS", "safe_csv_text", "write_revit_csv"]
+__all__ = ["CODE_VERSION", "REVIT_COLUMNS", "TABLE_5_1_COLUMNS", "safe_csv_text", "write_revit_csv"]
+
+# Bumped when a change of code changes what the Revit CSV writer writes: part of the
+# asset's code version (orchestration/versions.py).
+CODE_VERSION = "revit-1"
 
 TABLE_5_1_COLUMNS = (
     "General Comments",

@@ -30,7 +30,11 @@ from bridge_pipeline.elements.io import no_bridge_reason, read_inspection_cloud
 from bridge_pipeline.report.summary import make_thumbnail, worst_defects, write_report
 from bridge_pipeline.report.viewer import write_viewer
 
-__all__ = ["ReportResult", "export_links", "run_report"]
+__all__ = ["CODE_VERSION", "ReportResult", "export_links", "run_report"]
+
+# Bumped when a change of code changes what the report and the viewer show: part of the
+# asset's code version (orchestration/versions.py).
+CODE_VERSION = "report-3"
 
 
 @dataclasses.dataclass(frozen=True)

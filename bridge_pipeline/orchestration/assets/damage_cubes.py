@@ -42,6 +42,7 @@ from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import read_georeference
 
 
@@ -53,7 +54,7 @@ class DamageCubesConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(CubesLayout.stage),
     deps=[mapped_defects, element_labels, sparse_reconstruction, flight_images],
-    code_version=f"2-{CUBES_PRESETS['default'].hash[:8]}",
+    code_version=code_version("damage_cubes"),
     group_name="damage",
     kinds={"parquet", "csv"},
     check_specs=[

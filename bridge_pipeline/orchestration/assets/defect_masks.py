@@ -18,6 +18,7 @@ from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 
 STAGE = DefectsLayout.stage
 
@@ -39,7 +40,7 @@ class DefectMasksConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("defect_masks"),
     deps=[flight_images],
-    code_version=f"1-{preset('default').config_hash()}",
+    code_version=code_version("defect_masks"),
     group_name="defects",
     kinds={"opencv", "parquet"},
     description="Per photo: a lossless defect mask (PNG), an overlay, and one table row per "

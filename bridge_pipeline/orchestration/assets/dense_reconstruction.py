@@ -25,6 +25,7 @@ from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 
 # imported by the assets downstream (elements, mapping, exports, report)
 STAGE = DenseLayout.stage
@@ -52,7 +53,7 @@ class DenseReconstructionConfig(Config):
     op_tags=stage_op_tags(STAGE),
     pool="gpu",
     deps=[sparse_reconstruction, flight_images],  # the model, and the photos it undistorts
-    code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
+    code_version=code_version("dense_reconstruction"),
     group_name="reconstruction",
     kinds={"colmap", "opencv"},
     tags={"bridge_pipeline/heavy": "cpu"},
@@ -92,7 +93,7 @@ def dense_reconstruction(
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(CLOUD_STAGE),
     deps=[dense_reconstruction, sparse_reconstruction],
-    code_version=f"3-{DENSE_PRESETS['default'].hash[:8]}",
+    code_version=code_version("georeferenced_cloud"),
     group_name="reconstruction",
     kinds={"las", "ply"},
     description="The fused cloud cleaned (density, distance, statistical and ground "

@@ -36,6 +36,7 @@ from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 
 # kept for importers of these names (orchestration/jobs.py used them)
 STAGE = ElementsLayout.stage
@@ -56,7 +57,7 @@ class ElementLabelsConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(ElementsLayout.stage),
     deps=[georeferenced_cloud, sparse_reconstruction],
-    code_version=f"3-{ElementsConfig().hash[:8]}",
+    code_version=code_version("element_labels"),
     group_name="elements",
     kinds={"las", "parquet"},
     check_specs=[

@@ -38,6 +38,7 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_re
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import read_georeference
 
 
@@ -64,7 +65,7 @@ def _elements_note(lay: InspectionLayout) -> str:
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(IfcLayout.stage),
     deps=[damage_cubes, element_labels, sparse_reconstruction, flight_images],
-    code_version="1",
+    code_version=code_version("ifc_export"),
     group_name="exports",
     kinds={"ifc"},
     description="IFC 4.3 (IFC4X3_ADD2): IfcBridge, parts, elements with mesh geometry and "
@@ -100,7 +101,7 @@ def ifc_export(context: AssetExecutionContext, store: StoreResource) -> Material
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(RevitLayout.stage),
     deps=[damage_cubes, element_labels, georeferenced_cloud, sparse_reconstruction],
-    code_version="1",
+    code_version=code_version("revit_csv"),
     group_name="exports",
     kinds={"csv"},
     description="Revit-ready CSV for the Dynamo graph of the report (Table 5.1 columns, feet "
@@ -128,7 +129,7 @@ def revit_csv(context: AssetExecutionContext, store: StoreResource) -> Materiali
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(GisLayout.stage),
     deps=[damage_cubes, element_labels, sparse_reconstruction],
-    code_version="1",
+    code_version=code_version("gis_layers"),
     group_name="exports",
     kinds={"geopackage", "geojson"},
     description="GeoPackage (defects in the CRS and WGS 84, element footprints) and GeoJSON "

@@ -18,6 +18,7 @@ from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.staleness import ingest_data_version
+from bridge_pipeline.orchestration.versions import code_version
 
 STAGE = ImagesLayout.stage
 CODE_VERSION = INGEST_CODE_VERSION
@@ -26,7 +27,7 @@ CODE_VERSION = INGEST_CODE_VERSION
 @asset(
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags("flight_images"),
-    code_version=CODE_VERSION,
+    code_version=code_version("flight_images"),
     group_name="ingest",
     kinds={"python", "parquet"},
     description="The flight's images in the store, with a catalogue (EXIF, GPS, camera) "

@@ -25,6 +25,7 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_re
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import read_georeference
 from bridge_pipeline.report import export_links, run_report
 
@@ -44,7 +45,7 @@ from bridge_pipeline.report import export_links, run_report
         revit_csv,
         gis_layers,
     ],
-    code_version="3",
+    code_version=code_version("inspection_report"),
     group_name="exports",
     kinds={"html"},
     description="Offline HTML: the inspection summary (element condition record, growth, "

@@ -31,6 +31,7 @@ from bridge_pipeline.orchestration.partitions import inspection_key, inspection_
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import SPARSE_PRESETS, ReconstructionError, assess
 from bridge_pipeline.reconstruction.stage import run_sparse_stage
 
@@ -98,7 +99,7 @@ class SparseReconstructionConfig(Config):
     partitions_def=inspection_partitions,
     op_tags=stage_op_tags(STAGE),
     deps=[flight_images],
-    code_version=f"2-{SPARSE_PRESETS['default'].hash[:8]}",
+    code_version=code_version("sparse_reconstruction"),
     group_name="reconstruction",
     kinds={"colmap"},
     tags={"bridge_pipeline/heavy": "cpu"},
