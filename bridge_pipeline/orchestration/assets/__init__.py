@@ -2,16 +2,16 @@
 
 from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
-from bridge_pipeline.orchestration.assets.dense_reconstruction import (
-    dense_reconstruction,
-    georeferenced_cloud,
-)
+from bridge_pipeline.orchestration.assets.dense_reconstruction import dense_reconstruction
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
-from bridge_pipeline.orchestration.assets.exports import gis_layers, ifc_export, revit_csv
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.assets.georeferenced_cloud import georeferenced_cloud
+from bridge_pipeline.orchestration.assets.gis_layers import gis_layers
 from bridge_pipeline.orchestration.assets.growth_diffs import growth_diffs
+from bridge_pipeline.orchestration.assets.ifc_export import ifc_export
 from bridge_pipeline.orchestration.assets.inspection_report import inspection_report
 from bridge_pipeline.orchestration.assets.mapped_defects import mapped_defects
+from bridge_pipeline.orchestration.assets.revit_csv import revit_csv
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 
 ALL_ASSETS = [

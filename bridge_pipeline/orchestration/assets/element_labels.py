@@ -30,7 +30,7 @@ from bridge_pipeline.core.layout import (
     SparseLayout,
 )
 from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
-from bridge_pipeline.orchestration.assets.dense_reconstruction import georeferenced_cloud
+from bridge_pipeline.orchestration.assets.georeferenced_cloud import georeferenced_cloud
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md

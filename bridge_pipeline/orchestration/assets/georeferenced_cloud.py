@@ -1,0 +1,73 @@
+"""Asset ``georeferenced_cloud``: the fused cloud cleaned and placed in the projected CRS.
+
+A thin adapter over :func:`bridge_pipeline.dense.clean_cloud` (the report's density and
+distance filters, outliers, ground; PLY in the local frame, LAS 1.4 in the projected
+CRS). It takes the dense stage's settings (the cleaning ones), and has its own code
+version over them.
+"""
+
+from dagster import AssetExecutionContext, Failure, MaterializeResult, MetadataValue, asset
+
+from bridge_pipeline.core.layout import CloudLayout
+from bridge_pipeline.dense import DenseError, clean_cloud
+from bridge_pipeline.orchestration.assets.dense_reconstruction import (
+    DenseReconstructionConfig,
+    dense_reconstruction,
+)
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
+from bridge_pipeline.orchestration.k8s import stage_op_tags
+from bridge_pipeline.orchestration.metadata import image_md
+from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
+
+
+@asset(
+    partitions_def=inspection_partitions,
+    op_tags=stage_op_tags(CloudLayout.stage),
+    deps=[dense_reconstruction, sparse_reconstruction],
+    code_version=code_version("georeferenced_cloud"),
+    group_name="reconstruction",
+    kinds={"las", "ply"},
+    description="The fused cloud cleaned (density, distance, statistical and ground "
+    "filters): cloud_local.ply in the model frame, cloud.las (LAS 1.4) in the projected CRS.",
+)
+def georeferenced_cloud(
+    context: AssetExecutionContext, config: DenseReconstructionConfig, store: StoreResource
+) -> MaterializeResult:
+    lay = store.layout(inspection_key(context))
+    cfg = config.build()
+    try:
+        with lay.writing(CloudLayout) as out:
+            result = clean_cloud(lay.dense, lay.sparse, out, cfg)
+    except DenseError as exc:
+        raise Failure(str(exc), allow_retries=False) from exc
+    cloud = lay.cloud
+    if result.message:
+        context.log.warning(result.message)
+    renders = {
+        name: image_md(path, title=f"{name} view")
+        for name, path in (("top", cloud.top_png), ("side", cloud.side_png))
+        if path.is_file()
+    }
+    return MaterializeResult(
+        metadata={
+            "points": result.n_points,
+            "points_fused": result.n_points_in,
+            "density_pts_per_m2": round(result.density_pts_per_m2, 1),
+            "filters": MetadataValue.json(
+                [
+                    {"filter": f.name, "removed": f.removed, "left": f.remaining}
+                    for f in result.filters
+                ]
+            ),
+            "epsg": result.epsg or 0,
+            "extent_crs_m": MetadataValue.json(result.extent_crs_m or {}),
+            "extent_local_m": MetadataValue.json(result.extent_local_m),
+            "las": MetadataValue.path(str(cloud.las))
+            if "las" in result.files
+            else "not written (not georeferenced)",
+            **({"note": result.message} if result.message else {}),
+            **renders,
+        }
+    )
