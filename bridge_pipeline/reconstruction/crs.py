@@ -145,7 +145,7 @@ def choose_crs(flight: Mapping[str, Any] | None, lat_deg: float, lon_deg: float)
                 "give a projected CRS in metres"
             )
         code = horiz.to_epsg() or int(epsg)
-        return ProjectedCRS(int(code), horiz.name, horiz.to_wkt(), "flight.json")
+        return ProjectedCRS(int(code), horiz.name, horiz.to_wkt(), UPLOAD_FLIGHT_FILE)
     code = utm_epsg(lat_deg, lon_deg)
     crs = pyproj.CRS.from_epsg(code)
     return ProjectedCRS(code, crs.name, crs.to_wkt(), "utm_zone_of_flight")

@@ -278,7 +278,7 @@ def _compact_ids(labels: np.ndarray, el: pd.DataFrame) -> _Ids:
         vals = sorted(set(labels[unknown].tolist()))
         raise ValueError(
             f"point_element_index holds {vals[:5]} which are not in elements['element_index']"
-            " (pass the elements.parquet written with the same labelled_local.ply)"
+            " (pass the element table written with the same labelled cloud)"
         )
     compact = np.full(len(labels), not_bridge, np.int64)
     compact[bridge] = lut[labels[bridge]]

@@ -53,7 +53,8 @@ class DenseReconstructionConfig(Config):
     kinds={"colmap", "opencv"},
     tags={"bridge_pipeline/heavy": "cpu"},
     description="Depth map per registered image (rectified pairs, semi-global matching on "
-    "CPU; COLMAP PatchMatch on CUDA), checked across views and fused into fused.ply.",
+    "CPU; COLMAP PatchMatch on CUDA), checked across views and fused into one coloured "
+    "cloud with normals (PLY).",
 )
 def dense_reconstruction(
     context: AssetExecutionContext, config: DenseReconstructionConfig, store: StoreResource

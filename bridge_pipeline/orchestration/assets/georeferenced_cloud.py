@@ -30,7 +30,7 @@ from bridge_pipeline.orchestration.versions import code_version
     group_name="reconstruction",
     kinds={"las", "ply"},
     description="The fused cloud cleaned (density, distance, statistical and ground "
-    "filters): cloud_local.ply in the model frame, cloud.las (LAS 1.4) in the projected CRS.",
+    "filters): a PLY in the model frame and a LAS 1.4 file in the projected CRS.",
 )
 def georeferenced_cloud(
     context: AssetExecutionContext, config: DenseReconstructionConfig, store: StoreResource
