@@ -397,9 +397,17 @@ class GrowthLayout(StageLayout):
     def summary(self) -> Path:
         return self.dir / "growth.json"
 
+    @property
+    def masks_dir(self) -> Path:
+        return self.dir / "masks"
+
+    @property
+    def overlays_dir(self) -> Path:
+        return self.dir / "overlays"
+
     def mask(self, photo: PhotoId | str) -> Path:
         """Growth mask of the photo's pair (0 background, 255 grown)."""
-        return self.dir / "masks" / f"{_name(photo)}.png"
+        return self.masks_dir / f"{_name(photo)}.png"
 
     def compared(self, photo: PhotoId | str) -> Path:
         return self.dir / "compared" / f"{_name(photo)}.png"
@@ -408,7 +416,7 @@ class GrowthLayout(StageLayout):
         return self.dir / "planes" / f"{_name(photo)}.png"
 
     def overlay(self, photo: PhotoId | str) -> Path:
-        return self.dir / "overlays" / f"{_name(photo)}.jpg"
+        return self.overlays_dir / f"{_name(photo)}.jpg"
 
     def make_dirs(self) -> None:
         for sub in self.PER_PHOTO:

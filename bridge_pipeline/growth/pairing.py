@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pycolmap
 
+from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.growth.config import GrowthConfig
 from bridge_pipeline.reconstruction.model import SparseModel, load_sparse_model
 
@@ -43,7 +44,7 @@ class ImagePair:
     Attributes
     ----------
     current_image : str
-        Image name in the current model.
+        Image name in the current model (the photo's path in the upload, ``PhotoId.path``).
     previous_image : str or None
         Image name in the previous model; None when no previous photo qualifies.
     overlap : float
@@ -273,11 +274,11 @@ def pair_models(
 
 
 def pair_images(
-    current_sparse_dir: str | Path,
-    previous_sparse_dir: str | Path,
+    current_sparse_dir: SparseLayout | str | Path,
+    previous_sparse_dir: SparseLayout | str | Path,
     config: GrowthConfig | None = None,
 ) -> list[ImagePair]:
-    """:func:`pair_models` on two sparse-reconstruction stage folders.
+    """:func:`pair_models` on two sparse-reconstruction stages (layouts or folders).
 
     Raises
     ------
@@ -287,7 +288,7 @@ def pair_images(
         When a model is not georeferenced or the CRSs differ.
     """
     return pair_models(
-        load_sparse_model(Path(current_sparse_dir)),
-        load_sparse_model(Path(previous_sparse_dir)),
+        load_sparse_model(SparseLayout.of(current_sparse_dir)),
+        load_sparse_model(SparseLayout.of(previous_sparse_dir)),
         config,
     )

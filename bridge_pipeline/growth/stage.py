@@ -4,25 +4,25 @@
 current photo with the previous photo that sees the same surface (from the georeferenced
 poses, :mod:`~bridge_pipeline.growth.pairing`), aligns the pair with SIFT and RANSAC
 (:mod:`~bridge_pipeline.growth.align`), differences the detector responses
-(:mod:`~bridge_pipeline.growth.difference`) and builds ``out_dir`` as a whole,
-atomically (a run that dies leaves the previous complete result or nothing)::
+(:mod:`~bridge_pipeline.growth.difference`) and builds the stage folder
+(:class:`~bridge_pipeline.core.layout.GrowthLayout`) as a whole, atomically (a run that
+dies leaves the previous complete result or nothing):
 
-    out_dir/
-        masks/<name>.png      growth mask per aligned pair: 0 background, 255 grown
-                              crack, 128 grown area defect (spall, other)
-        compared/<name>.png   the pixels that were compared (255), per aligned pair
-        planes/<name>.png     which fitted transform each pixel was compared under
-                              (k + 1 for ``plane_matrices[k]``, 0 not compared)
-        overlays/<name>.jpg   previous photo aligned | current photo | current photo with
-                              growth in red and the previous defects in cyan
-        pairs.parquet         one row per current photo (PAIR_SCHEMA): its previous
-                              photo or null, pairing scores, status aligned /
-                              not_aligned / no_pair with the reason, transform, inliers,
-                              residual, compared fraction, grown area and length
-        regions.parquet       one row per connected growth region (REGION_SCHEMA)
-        growth.json           the returned GrowthResult, for people and tools
+- per aligned pair, named by the current photo (:class:`~bridge_pipeline.core.layout.PhotoId`,
+  its file-safe ``name``, as the defect stage names its masks):
+  ``GrowthLayout.mask`` the growth mask (0 background, 255 grown crack, 128 grown area
+  defect: spall, other), ``GrowthLayout.compared`` the pixels that were compared (255),
+  ``GrowthLayout.planes`` which fitted transform each pixel was compared under
+  (k + 1 for ``plane_matrices[k]``, 0 not compared), and ``GrowthLayout.overlay``
+  (previous photo aligned | current photo | current photo with growth in red and the
+  previous defects in cyan);
+- ``GrowthLayout.pairs``: one row per current photo (PAIR_SCHEMA, photos by their path in
+  the upload): its previous photo or null, pairing scores, status aligned / not_aligned /
+  no_pair with the reason, transform, inliers, residual, compared fraction, grown area
+  and length;
+- ``GrowthLayout.regions``: one row per connected growth region (REGION_SCHEMA);
+- ``GrowthLayout.summary``: the returned GrowthResult, for people and tools.
 
-``<name>`` is the current photo's file stem (as in the defect stage's ``masks/``).
 :func:`no_baseline_result` writes the same files with empty tables and status
 ``no_baseline`` when the bridge has no earlier inspection.
 """
@@ -44,7 +44,16 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bridge_pipeline.core.atomic import atomic_dir, atomic_file
+from bridge_pipeline.core.contracts import DEFECTS
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.core.layout import (
+    IMAGE_SUFFIXES,
+    DefectsLayout,
+    GrowthLayout,
+    ImagesLayout,
+    PhotoId,
+    SparseLayout,
+)
 from bridge_pipeline.defects.imageio import read_image, to_bgr8, to_gray8
 from bridge_pipeline.growth.align import (
     Alignment,
@@ -77,7 +86,6 @@ __all__ = [
 log = logging.getLogger("bridge_pipeline.growth")
 
 STATUSES = ("aligned", "not_aligned", "no_pair")
-_IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".tif", ".tiff"}
 
 PAIR_SCHEMA = pa.schema(
     [
@@ -424,15 +432,26 @@ def area_defect_mask(
     return (out > 0) & (np.asarray(defect_mask) != 0)
 
 
-def _defect_rows(defects_dir: Path | None) -> dict[str, list[dict[str, Any]]]:
-    """The defect table's rows per photo file stem (empty without a table)."""
-    path = None if defects_dir is None else Path(defects_dir) / "defects.parquet"
-    if path is None or not path.is_file():
+def _photo_name(image: str) -> str:
+    """The file-safe name of a photo given as a per-photo table's ``image`` value: the
+    defect table holds the name already (``PhotoId.name``); a path in the upload (with
+    sub-folders or an image suffix) is converted."""
+    s = str(image)
+    if "/" in s or "\\" in s or Path(s).suffix.lower() in IMAGE_SUFFIXES:
+        return PhotoId(s).name
+    return s
+
+
+def _defect_rows(defects: DefectsLayout | None) -> dict[str, list[dict[str, Any]]]:
+    """The defect table's rows per photo (by its file-safe name; empty without a table)."""
+    if defects is None or not defects.table.is_file():
         return {}
+    # the contract on the file's columns; three read with pyarrow (the contours stay lists)
+    DEFECTS.check(pq.read_schema(defects.table).empty_table().to_pandas(), defects.table)
     cols = ["image", "type", "contour_xy_px"]
     out: dict[str, list[dict[str, Any]]] = {}
-    for r in pq.read_table(path, columns=cols).to_pylist():
-        out.setdefault(Path(r["image"]).stem, []).append(r)
+    for r in pq.read_table(defects.table, columns=cols).to_pylist():
+        out.setdefault(_photo_name(r["image"]), []).append(r)
     return out
 
 
@@ -484,10 +503,11 @@ def _row(
     }
 
 
-def _read_mask(defects_dir: Path | None, image_name: str) -> np.ndarray | None:
-    if defects_dir is None:
+def _read_mask(defects: DefectsLayout | None, photo: PhotoId) -> np.ndarray | None:
+    """The photo's defect mask, or None without a defect stage."""
+    if defects is None:
         return None
-    path = Path(defects_dir) / "masks" / f"{Path(image_name).stem}.png"
+    path = defects.mask(photo)
     if not path.is_file():
         raise FileNotFoundError(
             f"defect mask {path} not found; rerun defect_masks for this inspection"
@@ -531,15 +551,15 @@ def _summary(
     )
 
 
-def _write_summary(tmp: Path, result: GrowthResult, config: GrowthConfig) -> None:
+def _write_summary(out: GrowthLayout, result: GrowthResult, config: GrowthConfig) -> None:
     # no out_dir on disk: the file sits in the stage folder, which may be renamed or moved
     body = {**result.to_dict(), "config": config.to_dict()}
     body.pop("out_dir", None)
-    (tmp / "growth.json").write_text(json.dumps(body, indent=2) + "\n", encoding="utf-8")
+    out.summary.write_text(json.dumps(body, indent=2) + "\n", encoding="utf-8")
 
 
 def no_baseline_result(
-    out_dir: str | Path,
+    out_dir: GrowthLayout | str | Path,
     reason: str,
     config: GrowthConfig | None = None,
     *,
@@ -549,15 +569,15 @@ def no_baseline_result(
 
     Parameters
     ----------
-    out_dir : path-like
+    out_dir : GrowthLayout or path-like
         The stage's folder; replaced as a whole.
     reason : str
         Why there is nothing to compare with (e.g. "first inspection of BR-1").
     config : GrowthConfig, optional
-        Recorded in ``growth.json`` (its hash too).
+        Recorded in the summary (its hash too).
     current_images : list of str, optional
-        Current photo names, listed as ``no_pair`` rows with ``reason``; default none
-        (an empty table with the columns).
+        Current photos (paths in the upload), listed as ``no_pair`` rows with ``reason``;
+        default none (an empty table with the columns).
 
     Returns
     -------
@@ -565,13 +585,13 @@ def no_baseline_result(
         ``status == "no_baseline"``.
     """
     config = config or GrowthConfig()
-    out_dir = Path(out_dir)
+    out_dir = GrowthLayout.of(out_dir).dir
     rows = [_row(n, None, "no_pair", reason, config) for n in (current_images or [])]
     with atomic_dir(out_dir) as tmp:
-        for sub in ("masks", "compared", "planes", "overlays"):
-            (tmp / sub).mkdir()
-        _write_table(tmp / "pairs.parquet", rows, PAIR_SCHEMA)
-        _write_table(tmp / "regions.parquet", [], REGION_SCHEMA)
+        out = GrowthLayout(tmp)
+        out.make_dirs()
+        _write_table(out.pairs, rows, PAIR_SCHEMA)
+        _write_table(out.regions, [], REGION_SCHEMA)
         result = _summary(
             rows,
             0,
@@ -582,18 +602,144 @@ def no_baseline_result(
             seconds=0.0,
             out_dir=out_dir,
         )
-        _write_summary(tmp, result, config)
+        _write_summary(out, result, config)
     return result
 
 
+@dataclasses.dataclass(frozen=True)
+class _Side:
+    """One inspection's inputs to the comparison: its photos and its defect stage."""
+
+    photos_dir: Path  # holds the photos under their paths in the upload
+    defects: DefectsLayout | None
+
+    @classmethod
+    def of(
+        cls, images: ImagesLayout | str | Path, defects: DefectsLayout | str | Path | None
+    ) -> _Side:
+        """``images``: the ``flight_images`` stage (its photos), or a folder of photos."""
+        photos = images.images_dir if isinstance(images, ImagesLayout) else Path(images)
+        return cls(photos, None if defects is None else DefectsLayout.of(defects))
+
+    def image(self, photo: PhotoId) -> np.ndarray:
+        return read_image(self.photos_dir / photo.path)
+
+    def mask(self, photo: PhotoId) -> np.ndarray | None:
+        return _read_mask(self.defects, photo)
+
+
+def _photos_on_disk(photos_dir: Path) -> list[str]:
+    """The photos under ``photos_dir`` by their path in it (POSIX, sub-folders included;
+    hidden and ``_`` files and folders left out), sorted."""
+    out: list[str] = []
+
+    def walk(folder: Path, prefix: str) -> None:
+        for p in folder.iterdir():
+            if p.name.startswith((".", "_")):
+                continue
+            if p.is_dir() and not p.is_symlink():
+                walk(p, f"{prefix}{p.name}/")
+            elif p.suffix.lower() in IMAGE_SUFFIXES and p.is_file():
+                out.append(prefix + p.name)
+
+    walk(photos_dir, "")
+    return sorted(out)
+
+
+def _compare_photo(
+    name: str,
+    pair: ImagePair,
+    cur: _Side,
+    prev: _Side,
+    cur_rows: dict[str, list[dict[str, Any]]],
+    prev_cache: dict[str, dict[str, Any]],
+    config: GrowthConfig,
+) -> tuple[np.ndarray, PairComparison]:
+    """Read a paired current photo and its previous photo (with their masks) and compare
+    them; ``prev_cache`` keeps the last previous photo's SIFT features and crack
+    probability (pairs come in flight order: one entry is enough)."""
+    photo, prev_photo = PhotoId(name), PhotoId(pair.previous_image)
+    cur_img = cur.image(photo)
+    prev_img = prev.image(prev_photo)
+    if pair.previous_image not in prev_cache:
+        prev_cache.clear()
+        prev_cache[pair.previous_image] = {"features": sift_features(to_gray8(prev_img), config)}
+    cached = prev_cache[pair.previous_image]
+    feats = (cached["features"], sift_features(to_gray8(cur_img), config))
+    cur_mask = cur.mask(photo)
+    cmp = compare_pair(
+        prev_img,
+        cur_img,
+        config,
+        previous_defect=prev.mask(prev_photo),
+        current_defect=cur_mask,
+        features=feats,
+        current_area_defect=area_defect_mask(cur_rows.get(photo.name, []), cur_mask, cur_img.shape),
+        previous_probability=cached.get("probability"),
+    )
+    if cmp.previous_probability is not None:
+        cached["probability"] = cmp.previous_probability
+    return cur_img, cmp
+
+
+def _write_pair(
+    out: GrowthLayout, photo: PhotoId, cmp: PairComparison, cur_img: np.ndarray, overlay: bool
+) -> None:
+    """The per-photo images of a compared pair (maps only when it aligned)."""
+    if cmp.growth is not None:
+        _write_growth_png(out.mask(photo), cmp.growth)
+        _write_png(out.compared(photo), cmp.valid)
+        _write_labels(out.planes(photo), cmp.plane_labels)
+    if overlay:
+        _write_jpeg(out.overlay(photo), draw_overlay(cur_img, cmp))
+
+
+def _compare_all(
+    names: list[str],
+    pairs: dict[str, ImagePair],
+    cur: _Side,
+    prev: _Side,
+    out: GrowthLayout,
+    config: GrowthConfig,
+    progress: Callable[[int, int, str], None] | None,
+    write_overlays: bool,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every current photo compared with its pair (if any), images written into ``out``;
+    the pair rows and the growth regions."""
+    rows: list[dict[str, Any]] = []
+    regions: list[dict[str, Any]] = []
+    # the previous photo of the last pair: its SIFT features and crack probability
+    prev_cache: dict[str, dict[str, Any]] = {}
+    cur_rows = _defect_rows(cur.defects)
+    out.make_dirs()
+    for i, name in enumerate(names):
+        pair = pairs.get(name)
+        if pair is None:
+            rows.append(_row(name, None, "no_pair", "not registered in the sparse model", config))
+        elif pair.previous_image is None:
+            rows.append(_row(name, pair, "no_pair", pair.reason, config))
+        else:
+            cur_img, cmp = _compare_photo(name, pair, cur, prev, cur_rows, prev_cache, config)
+            if cmp.growth is None:
+                rows.append(_row(name, pair, "not_aligned", cmp.alignment.reason, config, cmp))
+            else:
+                rows.append(_row(name, pair, "aligned", "", config, cmp))
+                regions.extend(_regions(name, cmp.growth))
+            _write_pair(out, PhotoId(name), cmp, cur_img, write_overlays)
+            log.debug("%s: %s %s", name, rows[-1]["status"], rows[-1]["reason"])
+        if progress:
+            progress(i + 1, len(names), name)
+    return rows, regions
+
+
 def run_growth(
-    current_images_dir: str | Path,
-    current_sparse_dir: str | Path,
-    current_defects_dir: str | Path | None,
-    previous_images_dir: str | Path,
-    previous_sparse_dir: str | Path,
-    previous_defects_dir: str | Path | None,
-    out_dir: str | Path,
+    current_images_dir: ImagesLayout | str | Path,
+    current_sparse_dir: SparseLayout | str | Path,
+    current_defects_dir: DefectsLayout | str | Path | None,
+    previous_images_dir: ImagesLayout | str | Path,
+    previous_sparse_dir: SparseLayout | str | Path,
+    previous_defects_dir: DefectsLayout | str | Path | None,
+    out_dir: GrowthLayout | str | Path,
     config: GrowthConfig | None = None,
     *,
     previous_key: str | None = None,
@@ -604,19 +750,20 @@ def run_growth(
 
     Parameters
     ----------
-    current_images_dir, previous_images_dir : path-like
-        Folders holding the photos under the names the sparse models use.
-    current_sparse_dir, previous_sparse_dir : path-like
-        Finished sparse-reconstruction stage folders (``model/``, ``georeference.json``),
-        georeferenced in the same projected CRS.
-    current_defects_dir, previous_defects_dir : path-like or None
-        Finished defect stage folders (``masks/<stem>.png``). Required for
+    current_images_dir, previous_images_dir : ImagesLayout or path-like
+        The ``flight_images`` stages (their photos), or folders holding the photos under
+        the names the sparse models use (their paths in the upload).
+    current_sparse_dir, previous_sparse_dir : SparseLayout or path-like
+        Finished sparse-reconstruction stages (model and georeference), georeferenced in
+        the same projected CRS.
+    current_defects_dir, previous_defects_dir : DefectsLayout, path-like or None
+        Finished defect stages (a mask per photo, by ``PhotoId.name``). Required for
         ``response="mask"``; otherwise optional (the current mask gates growth).
-    out_dir : path-like
+    out_dir : GrowthLayout or path-like
         The stage's folder; replaced as a whole when the run succeeds (module doc).
     config : GrowthConfig, optional
     previous_key : str, optional
-        The previous inspection's key, recorded in ``growth.json``.
+        The previous inspection's key, recorded in the summary.
     progress : callable(done, total, image_name), optional
     write_overlays : bool
 
@@ -635,78 +782,18 @@ def run_growth(
     config = config or GrowthConfig()
     if config.response == "mask" and (current_defects_dir is None or previous_defects_dir is None):
         raise ValueError("response 'mask' needs both inspections' defect stage folders")
-    cur_dir, prev_dir = Path(current_images_dir), Path(previous_images_dir)
-    cur_def = Path(current_defects_dir) if current_defects_dir is not None else None
-    prev_def = Path(previous_defects_dir) if previous_defects_dir is not None else None
+    cur = _Side.of(current_images_dir, current_defects_dir)
+    prev = _Side.of(previous_images_dir, previous_defects_dir)
     pairs = {
         p.current_image: p for p in pair_images(current_sparse_dir, previous_sparse_dir, config)
     }
-    on_disk = sorted(
-        p.name
-        for p in cur_dir.iterdir()
-        if p.suffix.lower() in _IMAGE_SUFFIXES and p.is_file() and not p.name.startswith((".", "_"))
-    )
-    names = sorted(set(on_disk) | set(pairs))
-    out_dir = Path(out_dir)
-    rows: list[dict[str, Any]] = []
-    regions: list[dict[str, Any]] = []
-    # the previous photo of the last pair: its SIFT features and crack probability
-    prev_cache: dict[str, dict[str, Any]] = {}
-    cur_rows = _defect_rows(cur_def)
+    names = sorted(set(_photos_on_disk(cur.photos_dir)) | set(pairs))
+    out_dir = GrowthLayout.of(out_dir).dir
     with atomic_dir(out_dir) as tmp:
-        for sub in ("masks", "compared", "planes", "overlays"):
-            (tmp / sub).mkdir()
-        for i, name in enumerate(names):
-            pair = pairs.get(name)
-            if pair is None:
-                rows.append(
-                    _row(name, None, "no_pair", "not registered in the sparse model", config)
-                )
-            elif pair.previous_image is None:
-                rows.append(_row(name, pair, "no_pair", pair.reason, config))
-            else:
-                cur_img = read_image(cur_dir / name)
-                prev_img = read_image(prev_dir / pair.previous_image)
-                if pair.previous_image not in prev_cache:
-                    prev_cache.clear()  # pairs come in flight order: one entry is enough
-                    prev_cache[pair.previous_image] = {
-                        "features": sift_features(to_gray8(prev_img), config)
-                    }
-                cached = prev_cache[pair.previous_image]
-                feats = (cached["features"], sift_features(to_gray8(cur_img), config))
-                cur_mask = _read_mask(cur_def, name)
-                cmp = compare_pair(
-                    prev_img,
-                    cur_img,
-                    config,
-                    previous_defect=_read_mask(prev_def, pair.previous_image),
-                    current_defect=cur_mask,
-                    features=feats,
-                    current_area_defect=area_defect_mask(
-                        cur_rows.get(Path(name).stem, []),
-                        cur_mask,
-                        cur_img.shape,
-                    ),
-                    previous_probability=cached.get("probability"),
-                )
-                if cmp.previous_probability is not None:
-                    cached["probability"] = cmp.previous_probability
-                stem = Path(name).stem
-                if cmp.growth is None:
-                    rows.append(_row(name, pair, "not_aligned", cmp.alignment.reason, config, cmp))
-                else:
-                    rows.append(_row(name, pair, "aligned", "", config, cmp))
-                    _write_growth_png(tmp / "masks" / f"{stem}.png", cmp.growth)
-                    _write_png(tmp / "compared" / f"{stem}.png", cmp.valid)
-                    _write_labels(tmp / "planes" / f"{stem}.png", cmp.plane_labels)
-                    regions.extend(_regions(name, cmp.growth))
-                if write_overlays:
-                    _write_jpeg(tmp / "overlays" / f"{stem}.jpg", draw_overlay(cur_img, cmp))
-                log.debug("%s: %s %s", name, rows[-1]["status"], rows[-1]["reason"])
-            if progress:
-                progress(i + 1, len(names), name)
-        _write_table(tmp / "pairs.parquet", rows, PAIR_SCHEMA)
-        _write_table(tmp / "regions.parquet", regions, REGION_SCHEMA)
+        out = GrowthLayout(tmp)
+        rows, regions = _compare_all(names, pairs, cur, prev, out, config, progress, write_overlays)
+        _write_table(out.pairs, rows, PAIR_SCHEMA)
+        _write_table(out.regions, regions, REGION_SCHEMA)
         result = _summary(
             rows,
             len(regions),
@@ -717,7 +804,7 @@ def run_growth(
             seconds=time.perf_counter() - t0,
             out_dir=out_dir,
         )
-        _write_summary(tmp, result, config)
+        _write_summary(out, result, config)
     log.info(
         "growth: %d photos, %d aligned, %d not aligned, %d without a pair; %.0f px grown",
         result.n_images,

@@ -7,7 +7,6 @@ Pure domain code (no Dagster). ``run_mapping`` is the stage entry point.
 from bridge_pipeline.mapping.config import CODE_VERSION, MAPPING_PRESETS, MappingConfig
 from bridge_pipeline.mapping.confirm import Support, confirm_defects
 from bridge_pipeline.mapping.gauges import (
-    GAUGES_FILE,
     GaugeError,
     WidthCalibration,
     calibrate_defects,
@@ -27,9 +26,7 @@ from bridge_pipeline.mapping.project import (
     views_from_reconstruction,
 )
 from bridge_pipeline.mapping.stage import (
-    CANDIDATES_FILE,
     DEFECTS3D_COLUMNS,
-    DEFECTS3D_FILE,
     MappingError,
     MappingResult,
     defects3d_table,
@@ -40,11 +37,8 @@ from bridge_pipeline.mapping.stage import (
 )
 
 __all__ = [
-    "CANDIDATES_FILE",
     "CODE_VERSION",
     "DEFECTS3D_COLUMNS",
-    "DEFECTS3D_FILE",
-    "GAUGES_FILE",
     "MAPPING_PRESETS",
     "CameraView",
     "Cloud",

@@ -40,6 +40,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bridge_pipeline.core.layout import DefectsLayout
 from bridge_pipeline.mapping.config import MappingConfig
 from bridge_pipeline.mapping.merge import MappedDefect
 from bridge_pipeline.mapping.observe import Cloud
@@ -258,11 +259,13 @@ def require_element(
     return out
 
 
-def mask_reader(defects_dir: Path) -> Callable[[str], np.ndarray | None]:
-    """Read ``<defects_dir>/masks/<name>.png`` (None when the photo has no mask)."""
+def mask_reader(defects_dir: DefectsLayout | Path) -> Callable[[str], np.ndarray | None]:
+    """Read a photo's defect mask by its file-safe name (``DefectsLayout.mask``; None when
+    the photo has no mask)."""
+    defects = DefectsLayout.of(defects_dir)
 
     def read(name: str) -> np.ndarray | None:
-        path = Path(defects_dir) / "masks" / f"{name}.png"
+        path = defects.mask(name)
         if not path.is_file():
             return None
         return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)

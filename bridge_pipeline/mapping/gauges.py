@@ -36,7 +36,7 @@ photographed at resolutions 1.5x apart) both fitted to the readings, whichever f
 best (:func:`fit_width_calibration`). Fewer than ``MIN_READINGS``
 readings on mapped cracks are refused. Every reading, the width and GSD the photos gave
 and the residual are
-written to ``mapping.json``.
+written to the stage's summary (``MappingLayout.summary``).
 """
 
 from __future__ import annotations
@@ -50,11 +50,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bridge_pipeline.defects.stage import mask_name
+from bridge_pipeline.core.layout import UPLOAD_GAUGES_FILE, PhotoId
 from bridge_pipeline.mapping.merge import crack_area_m2, width_resolution_mm
 
 __all__ = [
-    "GAUGES_FILE",
     "GAUGE_COLUMNS",
     "MIN_READINGS",
     "GaugeError",
@@ -70,7 +69,6 @@ __all__ = [
 ]
 
 
-GAUGES_FILE = "crack_gauges.csv"
 GAUGE_COLUMNS = ("image", "x_px", "y_px", "width_mm")
 MIN_READINGS = 3
 MIN_READINGS_FOR_SLOPE = 8
@@ -251,7 +249,7 @@ def fit_width_calibration(
             f"(their mark's ray within {MAX_MARK_DISTANCE_PX:g} px of a crack mapped in "
             "any photo; the marked photo must be registered); "
             f"at least {MIN_READINGS} are needed to calibrate the photometric widths. Check "
-            "the image names and pixel positions in crack_gauges.csv, or map with mask "
+            f"the image names and pixel positions in {UPLOAD_GAUGES_FILE}, or map with mask "
             "widths (preset default)"
         )
     d, g = np.asarray(diffs), np.asarray(gsds)
@@ -323,6 +321,15 @@ def reading_rows(
     return rows
 
 
+def _view_of(views: dict[str, Any], image: str) -> Any:
+    """The view of a reading's photo (its path in the upload; ``views`` by
+    ``PhotoId.name``), or None (not registered, or not a path in the upload)."""
+    try:
+        return views.get(PhotoId(image).name)
+    except ValueError:
+        return None
+
+
 def widths_at_marks(
     gauges: pd.DataFrame, views: dict[str, Any], defects: Sequence[Any]
 ) -> dict[int, tuple[float, float]]:
@@ -338,7 +345,7 @@ def widths_at_marks(
     samples = [np.concatenate([o.samples for o in d.observations]) for d in cracks]
     out: dict[int, tuple[float, float]] = {}
     for r in gauges.itertuples(index=False):
-        view = views.get(mask_name(str(r.image)))
+        view = _view_of(views, str(r.image))
         if view is None:
             continue
         c = view.centre_local

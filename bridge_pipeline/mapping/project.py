@@ -16,6 +16,8 @@ import numpy as np
 import pycolmap
 from scipy.spatial import cKDTree
 
+from bridge_pipeline.core.layout import PhotoId
+
 __all__ = [
     "CameraView",
     "Chunks",
@@ -39,12 +41,22 @@ REACH_SPACINGS = 1.5
 
 @dataclasses.dataclass(frozen=True)
 class CameraView:
-    """One registered photo: its camera (intrinsics with distortion) and pose."""
+    """One registered photo: its camera (intrinsics with distortion) and pose.
+
+    ``name`` is the photo's file-safe name (:attr:`PhotoId.name
+    <bridge_pipeline.core.layout.PhotoId.name>`: its mask's name, and the defect table's
+    ``image``); ``path`` its path in the upload (the COLMAP image name), when known.
+    """
 
     name: str
     camera: pycolmap.Camera
     rotation: np.ndarray  # (3, 3) cam_from_world
     translation: np.ndarray  # (3,)
+    path: str | None = None
+
+    @property
+    def photo(self) -> PhotoId | None:
+        return None if self.path is None else PhotoId(self.path)
 
     @property
     def width(self) -> int:
@@ -78,17 +90,20 @@ class CameraView:
 
 
 def views_from_reconstruction(rec: pycolmap.Reconstruction) -> dict[str, CameraView]:
-    """Every registered image of a pycolmap model, keyed by file stem."""
+    """Every registered image of a pycolmap model, keyed by its photo's file-safe name
+    (``PhotoId(image name).name``: ``a/DJI_0001.JPG`` -> ``a__DJI_0001``, so photos of one
+    name in two folders stay apart and match their masks)."""
     views = {}
     for iid in rec.reg_image_ids():
         im = rec.image(iid)
         pose = im.cam_from_world()
-        stem = im.name.rsplit(".", 1)[0]
-        views[stem] = CameraView(
-            name=stem,
+        photo = PhotoId(im.name)
+        views[photo.name] = CameraView(
+            name=photo.name,
             camera=rec.cameras[im.camera_id],
             rotation=np.asarray(pose.rotation.matrix(), float),
             translation=np.asarray(pose.translation, float),
+            path=photo.path,
         )
     return views
 

@@ -1,13 +1,16 @@
 """Stage entry point: defect masks + camera model + cloud in, defects in 3-D out.
 
 ``run_mapping`` is what the Dagster asset ``mapped_defects`` calls. It writes into an
-empty folder the store swaps in whole::
+empty folder the store swaps in whole (:class:`~bridge_pipeline.core.layout.MappingLayout`):
+``table``, one row per confirmed physical defect (columns: DEFECTS3D_COLUMNS);
+``candidates``, the defects the photos do not confirm (CANDIDATES_COLUMNS);
+``observations``, one row per defect and photo it was lifted from; ``summary``, counts,
+timings, config and cloud used; ``preview_top``, the cloud from above with the defects in
+red (cracks) / orange (areas).
 
-    out_dir/
-        defects3d.parquet     one row per physical defect (columns: DEFECTS3D_COLUMNS)
-        observations.parquet  one row per defect and photo it was lifted from
-        mapping.json          summary: counts, timings, config, cloud used
-        preview_top.png       the cloud from above, defects in red (cracks) / orange (areas)
+Photos are known by :class:`~bridge_pipeline.core.layout.PhotoId`: the camera model names
+them by their path in the upload, their masks and the defect table's rows by its
+file-safe ``name``; the views are keyed by that name.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +27,26 @@ import numpy as np
 import pandas as pd
 
 from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
-from bridge_pipeline.core.contracts import CANDIDATES_COLUMNS, DEFECTS3D_COLUMNS
+from bridge_pipeline.core.contracts import (
+    CANDIDATES,
+    CANDIDATES_COLUMNS,
+    DEFECTS,
+    DEFECTS3D,
+    DEFECTS3D_COLUMNS,
+    ELEMENTS,
+)
 from bridge_pipeline.core.imagefile import write_image_atomic
+from bridge_pipeline.core.layout import (
+    IMAGE_SUFFIXES,
+    UPLOAD_GAUGES_FILE,
+    CloudLayout,
+    DefectsLayout,
+    ElementsLayout,
+    ImagesLayout,
+    MappingLayout,
+    PhotoId,
+    SparseLayout,
+)
 from bridge_pipeline.core.workers import n_workers as count_workers
 from bridge_pipeline.core.workers import one_thread_per_process
 from bridge_pipeline.mapping.config import CODE_VERSION, MappingConfig
@@ -36,7 +57,6 @@ from bridge_pipeline.mapping.confirm import (
     require_element,
 )
 from bridge_pipeline.mapping.gauges import (
-    GAUGES_FILE,
     GaugeError,
     calibrate_defects,
     fit_width_calibration,
@@ -47,12 +67,10 @@ from bridge_pipeline.mapping.gauges import (
 )
 from bridge_pipeline.mapping.merge import MappedDefect, merge_observations
 from bridge_pipeline.mapping.observe import Cloud, Observation, observe_image
-from bridge_pipeline.mapping.project import views_from_reconstruction
+from bridge_pipeline.mapping.project import CameraView, views_from_reconstruction
 
 __all__ = [
-    "CANDIDATES_FILE",
     "DEFECTS3D_COLUMNS",
-    "DEFECTS3D_FILE",
     "MappingError",
     "MappingResult",
     "defects3d_table",
@@ -61,12 +79,6 @@ __all__ = [
     "read_defects3d",
     "run_mapping",
 ]
-
-DEFECTS3D_FILE = "defects3d.parquet"
-CANDIDATES_FILE = "candidates.parquet"
-OBSERVATIONS_FILE = "observations.parquet"
-SUMMARY_FILE = "mapping.json"
-PREVIEW_FILE = "preview_top.png"
 
 
 class MappingError(RuntimeError):
@@ -80,12 +92,15 @@ class MappingResult:
     defects: pd.DataFrame
 
 
-def load_cloud(cloud_dir: Path, elements_dir: Path | None) -> tuple[Cloud, str]:
+def load_cloud(
+    cloud_dir: CloudLayout | Path, elements_dir: ElementsLayout | Path | None
+) -> tuple[Cloud, str]:
     """The labelled cloud of ``element_labels`` when there is one, else the plain cloud."""
     from bridge_pipeline.elements.io import read_inspection_cloud
 
+    elements = None if elements_dir is None else ElementsLayout.of(elements_dir).dir
     try:
-        c = read_inspection_cloud(elements_dir, cloud_dir)
+        c = read_inspection_cloud(elements, CloudLayout.of(cloud_dir).dir)
     except FileNotFoundError as exc:
         raise MappingError(str(exc)) from exc
     return Cloud(np.ascontiguousarray(c.xyz), c.element_index), c.source
@@ -98,58 +113,83 @@ def _read_mask(path: Path) -> np.ndarray:
     return m
 
 
-def _read_photo(images_dir: Path, name: str) -> np.ndarray | None:
-    """The grey photo of a mask name (sub-folders appear in names as ``__``)."""
-    rel = Path(name.replace("__", "/"))
-    for path in sorted((images_dir / rel.parent).glob(f"{rel.name}.*")):
-        if path.suffix.lower() in (".jpg", ".jpeg", ".png", ".tif", ".tiff"):
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if img is not None:
-                return img
-    return None
+def _photos_dir(images_dir: ImagesLayout | str | Path | None) -> Path | None:
+    """The folder holding the photos under their paths in the upload: the
+    ``flight_images`` stage's, or the folder given."""
+    if images_dir is None:
+        return None
+    return images_dir.images_dir if isinstance(images_dir, ImagesLayout) else Path(images_dir)
+
+
+def _read_photo(photos_dir: Path, view: CameraView) -> np.ndarray | None:
+    """The grey photo of a view (at its path in the upload), or None when not found."""
+    photo = view.photo
+    if photo is None:
+        return None
+    path = photos_dir / photo.path
+    if path.suffix.lower() not in IMAGE_SUFFIXES or not path.is_file():
+        return None
+    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+
+
+def _photo_name(image: Any) -> str:
+    """The file-safe name of a photo given as a per-photo table's ``image`` value: the
+    defect table holds the name already (``PhotoId.name``); a path in the upload (with
+    sub-folders or an image suffix) is converted."""
+    s = str(image)
+    if "/" in s or "\\" in s or Path(s).suffix.lower() in IMAGE_SUFFIXES:
+        return PhotoId(s).name
+    return s
 
 
 @dataclasses.dataclass(frozen=True)
 class _PhotoContext:
-    views: dict
+    views: dict[str, CameraView]
     cloud: Cloud
     config: MappingConfig
-    defects_dir: Path
-    images_dir: Path | None
+    defects: DefectsLayout
+    photos_dir: Path | None
 
 
 def _map_photo(ctx: _PhotoContext, name: str, rows: list[dict]):
-    """One photo's observations: ``(name, observations, counts, seconds, photo_read_s,
-    photo_missing)``; ``photo_missing``: photometric widths wanted the photo and it was
-    not found (its cracks then have mask widths)."""
+    """One photo's observations (``name``: its file-safe name): ``(name, observations,
+    counts, seconds, photo_read_s, photo_missing)``; ``photo_missing``: photometric widths
+    wanted the photo and it was not found (its cracks then have mask widths)."""
     t1 = time.perf_counter()
-    mask = _read_mask(ctx.defects_dir / "masks" / f"{name}.png")
+    view = ctx.views[name]
+    mask = _read_mask(ctx.defects.mask(name))
     gray, read_s = None, 0.0
     if (
         ctx.config.width_method == "photometric"
-        and ctx.images_dir is not None
+        and ctx.photos_dir is not None
         and any(r["type"] == "crack" for r in rows)
     ):
         t_io = time.perf_counter()
-        gray = _read_photo(ctx.images_dir, name)
+        gray = _read_photo(ctx.photos_dir, view)
         read_s = time.perf_counter() - t_io
         missing = gray is None
     else:
         missing = False
-    obs, c = observe_image(ctx.views[name], mask, rows, ctx.cloud, ctx.config, gray=gray)
+    obs, c = observe_image(view, mask, rows, ctx.cloud, ctx.config, gray=gray)
     return name, obs, c, time.perf_counter() - t1, read_s, missing
 
 
 _WORKER: _PhotoContext | None = None
 
 
-def _worker_init(sparse_dir: Path, cloud: Cloud, cfg: MappingConfig, defects_dir, images_dir):
+def _worker_init(
+    sparse: SparseLayout,
+    cloud: Cloud,
+    cfg: MappingConfig,
+    defects: DefectsLayout,
+    photos_dir: Path | None,
+):
     from bridge_pipeline.reconstruction import load_sparse_model
 
     one_thread_per_process()
     global _WORKER
-    views = views_from_reconstruction(load_sparse_model(sparse_dir).reconstruction)
-    _WORKER = _PhotoContext(views, cloud, cfg, defects_dir, images_dir)
+    views = views_from_reconstruction(load_sparse_model(sparse).reconstruction)
+    _WORKER = _PhotoContext(views, cloud, cfg, defects, photos_dir)
 
 
 def _map_photo_in_worker(job: tuple[str, list[dict]]):
@@ -157,10 +197,10 @@ def _map_photo_in_worker(job: tuple[str, list[dict]]):
     return _map_photo(_WORKER, *job)
 
 
-def _width_method_label(cfg: MappingConfig, images_dir: Path | None, missing: int) -> str:
+def _width_method_label(cfg: MappingConfig, photos_dir: Path | None, missing: int) -> str:
     if cfg.width_method == "mask":
         return "mask"
-    if images_dir is None:
+    if photos_dir is None:
         return "mask (no photos given)"
     if missing:
         return f"photometric ({missing} photos not found: mask widths there)"
@@ -181,7 +221,7 @@ def defects3d_table(
     *,
     key_prefix: str = "M",
 ) -> pd.DataFrame:
-    """The ``defects3d.parquet`` table of merged defects (see DEFECTS3D_COLUMNS); with
+    """The 3-D defect table of merged defects (``MappingLayout.table``, DEFECTS3D_COLUMNS); with
     ``support`` (:func:`~bridge_pipeline.mapping.confirm.confirm_defects`) the photos
     that look at and detect each defect."""
     el = _element_rows(elements)
@@ -259,23 +299,25 @@ def candidates_table(
     elements: pd.DataFrame | None = None,
     georeference: Any = None,
 ) -> pd.DataFrame:
-    """The ``candidates.parquet`` table (CANDIDATES_COLUMNS): the defects3d columns of the
-    unconfirmed defects, keys ``C0001``..., and why each is unconfirmed."""
+    """The candidate table (``MappingLayout.candidates``, CANDIDATES_COLUMNS): the 3-D
+    defect columns of the unconfirmed defects, keys ``C0001``..., and why each is
+    unconfirmed."""
     df = defects3d_table(defects, elements, georeference, support, key_prefix="C")
     df["confirm_reason"] = pd.Series([s.reason for s in support], dtype=str)
     return df[list(CANDIDATES_COLUMNS)]
 
 
-def read_defects3d(stage_dir: Path) -> pd.DataFrame:
-    return pd.read_parquet(Path(stage_dir) / DEFECTS3D_FILE)
+def read_defects3d(stage_dir: MappingLayout | Path) -> pd.DataFrame:
+    """The confirmed 3-D defects of a ``mapped_defects`` stage (checked: DEFECTS3D)."""
+    return DEFECTS3D.read(MappingLayout.of(stage_dir).table)
 
 
-def read_candidates(stage_dir: Path) -> pd.DataFrame:
+def read_candidates(stage_dir: MappingLayout | Path) -> pd.DataFrame:
     """The unconfirmed defects (empty, with the columns, for a stage written before)."""
-    path = Path(stage_dir) / CANDIDATES_FILE
+    path = MappingLayout.of(stage_dir).candidates
     if not path.is_file():
         return pd.DataFrame(columns=list(CANDIDATES_COLUMNS))
-    return pd.read_parquet(path)
+    return CANDIDATES.read(path)
 
 
 _CANDIDATE_KINDS = ("too_few_views", "low_share", "off_element")
@@ -357,13 +399,17 @@ def _site_readings(
     merged: list[MappedDefect],
     calibrating: bool,
     photos_missing: int,
-    images_dir: Path | None,
+    photos_dir: Path | None,
 ) -> tuple[list[MappedDefect], dict[str, Any]]:
     """The merged defects, calibrated to the site readings when ``calibrating``, and the
-    ``width_calibration`` record of ``mapping.json`` (``problem``: why the readings
-    could not be read, when they could not)."""
+    ``width_calibration`` record of the summary (``problem``: why the readings could not
+    be read, when they could not)."""
     if gauges is None:
-        why = f"{GAUGES_FILE} not read: {problem}" if problem else f"no {GAUGES_FILE} in the upload"
+        why = (
+            f"{UPLOAD_GAUGES_FILE} not read: {problem}"
+            if problem
+            else f"no {UPLOAD_GAUGES_FILE} in the upload"
+        )
         return merged, {"applied": False, "why": why}
     photo_mm = widths_at_marks(gauges, views, merged)
     if not calibrating:
@@ -374,9 +420,9 @@ def _site_readings(
         }
     if photos_missing:
         raise MappingError(
-            f"{photos_missing} photo(s) with cracks were not found in {images_dir}, so "
+            f"{photos_missing} photo(s) with cracks were not found in {photos_dir}, so "
             "their widths are mask widths and cannot be calibrated with "
-            f"{GAUGES_FILE}: rerun flight_images, or map with mask widths"
+            f"{UPLOAD_GAUGES_FILE}: rerun flight_images, or map with mask widths"
         )
     try:
         calibration = fit_width_calibration(gauges, photo_mm, view_slope(merged))
@@ -385,68 +431,66 @@ def _site_readings(
     return calibrate_defects(merged, calibration), {"applied": True, **calibration.to_dict()}
 
 
-def run_mapping(
-    sparse_dir: Path,
-    cloud_dir: Path,
-    defects_dir: Path,
-    out_dir: Path,
-    *,
-    elements_dir: Path | None = None,
-    images_dir: Path | None = None,
-    gauges_csv: Path | None = None,
-    config: MappingConfig | None = None,
-    workers: int | None = None,
-    progress: Callable[[int, int, str], None] | None = None,
-) -> MappingResult:
-    """Map the defects of one inspection into 3-D and write ``out_dir``.
+@dataclasses.dataclass(frozen=True)
+class _Inputs:
+    """What one inspection's mapping reads: the camera model and its views (by photo
+    name), the cloud (local frame, chunked in 2 m cubes), the defect table and the
+    element table (None without element labels)."""
 
-    Parameters
-    ----------
-    sparse_dir : Path
-        ``sparse_reconstruction`` folder (model with distortion, ``georeference.json``).
-    cloud_dir : Path
-        ``georeferenced_cloud`` folder (``cloud_local.ply``).
-    defects_dir : Path
-        ``defect_masks`` folder (``defects.parquet``, ``masks/<name>.png``).
-    out_dir : Path
-        Empty folder to write into.
-    elements_dir : Path, optional
-        ``element_labels`` folder; its labelled cloud is used (and each defect gets its
-        element) when it exists.
-    images_dir : Path, optional
-        The photos (``<name>.*``), read when ``config.width_method`` is ``photometric``.
-    gauges_csv : Path, optional
-        The upload's ``crack_gauges.csv`` (site readings of crack widths,
-        :mod:`bridge_pipeline.mapping.gauges`). With photometric widths they calibrate
-        every crack's widths (:func:`~bridge_pipeline.mapping.gauges.fit_width_calibration`);
-        with mask widths they are compared only. ``mapping.json`` has each reading and the
-        width and GSD the photos gave for its crack.
-    workers : int, optional
-        Processes mapping photos in parallel (default: the cores, at most 4; 1 maps in this
-        process). Each worker loads the model and receives the cloud once.
-    """
+    model: Any
+    views: dict[str, CameraView]
+    cloud: Cloud
+    cloud_source: str
+    table: pd.DataFrame
+    elements: pd.DataFrame | None
+
+
+def _load_inputs(
+    sparse: SparseLayout,
+    cloud_dir: CloudLayout,
+    defects: DefectsLayout,
+    elements_dir: ElementsLayout | None,
+) -> _Inputs:
+    """Read the model, the cloud, the defect table and the element table."""
     from bridge_pipeline.reconstruction import load_sparse_model
 
-    cfg = config or MappingConfig()
-    t0 = time.perf_counter()
     try:
-        model = load_sparse_model(Path(sparse_dir))
+        model = load_sparse_model(sparse)
     except FileNotFoundError as exc:
         raise MappingError(str(exc)) from exc
     views = views_from_reconstruction(model.reconstruction)
-    cloud, cloud_source = load_cloud(Path(cloud_dir), elements_dir)
+    cloud, cloud_source = load_cloud(cloud_dir, elements_dir)
     if len(cloud.xyz) == 0:
-        raise MappingError(f"the cloud in {cloud_dir} is empty: rerun georeferenced_cloud")
+        raise MappingError(f"the cloud in {cloud_dir.dir} is empty: rerun georeferenced_cloud")
     cloud = cloud.chunked(2.0)
-    table_path = Path(defects_dir) / "defects.parquet"
-    if not table_path.is_file():
-        raise MappingError(f"no defect table at {table_path}: run defect_masks first")
-    table = pd.read_parquet(table_path)
+    if not defects.table.is_file():
+        raise MappingError(f"no defect table at {defects.table}: run defect_masks first")
+    table = DEFECTS.read(defects.table)
     elements = None
-    if elements_dir is not None and (Path(elements_dir) / "elements.parquet").is_file():
-        elements = pd.read_parquet(Path(elements_dir) / "elements.parquet")
-    t_load = time.perf_counter() - t0
-    observations: list[Observation] = []
+    if elements_dir is not None and elements_dir.table.is_file():
+        elements = ELEMENTS.read(elements_dir.table)
+    return _Inputs(model, views, cloud, cloud_source, table, elements)
+
+
+def _read_gauges(gauges_csv: Path | None, calibrating: bool) -> tuple[pd.DataFrame | None, str]:
+    """The site readings of crack widths (None without the file) and why they could not
+    be read (empty when they could). A bad file stops photometric widths (they would be
+    wrong by the margin); mask widths only compare to the readings: noted, mapping goes on."""
+    if gauges_csv is None or not Path(gauges_csv).is_file():
+        return None, ""
+    try:
+        return read_crack_gauges(Path(gauges_csv)), ""
+    except GaugeError as exc:
+        if calibrating:
+            raise MappingError(str(exc)) from exc
+        return None, str(exc)
+
+
+def _photo_jobs(
+    table: pd.DataFrame, views: dict[str, CameraView]
+) -> tuple[list[tuple[str, list[dict]]], dict[str, int]]:
+    """One job per photo with defects and a view: ``(photo name, its table rows)``, and
+    the observation counts, ``not_registered`` holding the rows of photos without one."""
     counts = {
         "mapped": 0,
         "no_surface": 0,
@@ -455,32 +499,44 @@ def run_mapping(
         "no_component": 0,
         "not_registered": 0,
     }
-    per_image_s: list[float] = []
-    io_s = 0.0
-    gauges, gauge_problem = None, ""
-    calibrating = cfg.width_method == "photometric" and images_dir is not None
-    if gauges_csv is not None and Path(gauges_csv).is_file():
-        try:
-            gauges = read_crack_gauges(Path(gauges_csv))
-        except GaugeError as exc:
-            if calibrating:  # the widths would be wrong by the margin: stop
-                raise MappingError(str(exc)) from exc
-            gauge_problem = str(exc)  # mask widths only compare to them: note and go on
-    names = sorted(table["image"].unique()) if len(table) else []
     jobs = []
-    for name, group in table.groupby("image", sort=True) if len(table) else ():
+    for image, group in table.groupby("image", sort=True) if len(table) else ():
         rows = group.to_dict("records")
+        name = _photo_name(image)
         if name not in views:
             counts["not_registered"] += len(rows)
             continue
         jobs.append((name, rows))
+    return jobs, counts
+
+
+@dataclasses.dataclass(frozen=True)
+class _Mapped:
+    """The photos' observations, and how the mapping of the photos went (seconds)."""
+
+    observations: list[Observation]
+    per_image_s: list[float]
+    io_s: float
+    photos_missing: int
+    workers: int
+    wall_per_image: float
+    steady: float
+
+
+def _map_photos(
+    ctx: _PhotoContext,
+    jobs: list[tuple[str, list[dict]]],
+    counts: dict[str, int],
+    sparse: SparseLayout,
+    workers: int | None,
+    progress: Callable[[int, int, str], None] | None,
+) -> _Mapped:
+    """Every job's photo mapped, in this process or in ``workers`` processes (each loads
+    the model and receives the cloud once); ``counts`` gains the observation counts."""
     t_wall = time.perf_counter()
-    ctx = _PhotoContext(
-        views, cloud, cfg, Path(defects_dir), Path(images_dir) if images_dir else None
-    )
     n_workers = count_workers(workers, len(jobs))
     if n_workers == 1:
-        results = (_map_photo(ctx, *job) for job in jobs)
+        results: Iterable = (_map_photo(ctx, *job) for job in jobs)
         pool = None
     else:
         import concurrent.futures
@@ -490,9 +546,12 @@ def run_mapping(
             n_workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_worker_init,
-            initargs=(Path(sparse_dir), cloud, cfg, ctx.defects_dir, ctx.images_dir),
+            initargs=(sparse, ctx.cloud, ctx.config, ctx.defects, ctx.photos_dir),
         )
         results = pool.map(_map_photo_in_worker, jobs, chunksize=2)
+    observations: list[Observation] = []
+    per_image_s: list[float] = []
+    io_s = 0.0
     t_first = None
     photos_missing = 0
     try:
@@ -514,61 +573,92 @@ def run_mapping(
     wall_per_image = (t_end - t_wall) / max(len(jobs), 1)
     # after the first photo's result: the workers are up (a long flight's rate)
     steady = (t_end - t_first) / (len(jobs) - 1) if t_first and len(jobs) > 1 else wall_per_image
-    t2 = time.perf_counter()
-    merged = merge_observations(observations, cfg)
-    t_merge = time.perf_counter() - t2
-    merged, gauge_summary = _site_readings(
-        gauges, gauge_problem, views, merged, calibrating, photos_missing, images_dir
+    return _Mapped(
+        observations, per_image_s, io_s, photos_missing, n_workers, wall_per_image, steady
     )
-    t3 = time.perf_counter()
-    support = confirm_defects(merged, views, cloud, cfg, mask_reader(Path(defects_dir)))
+
+
+def _confirm(
+    merged: list[MappedDefect],
+    inputs: _Inputs,
+    cfg: MappingConfig,
+    defects: DefectsLayout,
+    elements_dir: ElementsLayout | None,
+) -> tuple[list[Support], str | None]:
+    """What the photos say about each merged defect (on a labelled cloud, a defect on no
+    element is a candidate too), and why the element stage found no bridge (or None)."""
     from bridge_pipeline.elements.io import no_bridge_reason
 
-    no_bridge = no_bridge_reason(elements_dir) if cloud_source == "element_labels" else None
-    if cloud_source == "element_labels" and cfg.confirm_on_element:
-        support = require_element(merged, support, no_bridge)
-    t_confirm = time.perf_counter() - t3
-    pairs = list(zip(merged, support, strict=True))
-    candidates = candidates_table(
-        [d for d, s in pairs if not s.confirmed],
-        [s for _, s in pairs if not s.confirmed],
-        elements,
-        model.georeference,
+    support = confirm_defects(merged, inputs.views, inputs.cloud, cfg, mask_reader(defects))
+    labelled = inputs.cloud_source == "element_labels"
+    no_bridge = (
+        no_bridge_reason(None if elements_dir is None else elements_dir.dir) if labelled else None
     )
-    merged = [d for d, s in pairs if s.confirmed]
-    df = defects3d_table(merged, elements, model.georeference, [s for _, s in pairs if s.confirmed])
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_file(out_dir / DEFECTS3D_FILE) as tmp:
+    if labelled and cfg.confirm_on_element:
+        support = require_element(merged, support, no_bridge)
+    return support, no_bridge
+
+
+def _write_outputs(
+    out: MappingLayout,
+    df: pd.DataFrame,
+    candidates: pd.DataFrame,
+    confirmed: list[MappedDefect],
+    cloud: Cloud,
+) -> None:
+    """The three tables and the preview (the summary is written last)."""
+    out.dir.mkdir(parents=True, exist_ok=True)
+    with atomic_file(out.table) as tmp:
         df.to_parquet(tmp, index=False)
-    with atomic_file(out_dir / CANDIDATES_FILE) as tmp:
+    with atomic_file(out.candidates) as tmp:
         candidates.to_parquet(tmp, index=False)
-    with atomic_file(out_dir / OBSERVATIONS_FILE) as tmp:
-        _observation_rows(merged, df).to_parquet(tmp, index=False)
-    _preview(cloud, merged, out_dir / PREVIEW_FILE)
-    geo = model.georeference
-    summary = {
+    with atomic_file(out.observations) as tmp:
+        _observation_rows(confirmed, df).to_parquet(tmp, index=False)
+    _preview(cloud, confirmed, out.preview_top)
+
+
+def _summary(
+    cfg: MappingConfig,
+    inputs: _Inputs,
+    df: pd.DataFrame,
+    candidates: pd.DataFrame,
+    confirmation: dict[str, Any],
+    counts: dict[str, int],
+    mapped: _Mapped,
+    *,
+    seconds: float,
+    seconds_load: float,
+    seconds_merge: float,
+    width_method: str,
+    width_calibration: dict[str, Any],
+    no_bridge: str | None,
+) -> dict[str, Any]:
+    """The stage's summary record (``MappingLayout.summary``); times in seconds."""
+    per_image_s = mapped.per_image_s
+    geo = inputs.model.georeference
+    table = inputs.table
+    return {
         "defects": len(df),
         "candidates": len(candidates),
-        "confirmation": _confirmation_summary(cfg, support, t_confirm),
+        "confirmation": confirmation,
         "defects_by_type": {k: int(v) for k, v in df["type"].value_counts().items()},
         "defects_without_element": int((df["element_id"] == "").sum()),
         "observations": counts,
-        "images_with_defects": len(names),
+        "images_with_defects": len(table["image"].unique()) if len(table) else 0,
         "images_mapped": len(per_image_s),
-        "seconds": round(time.perf_counter() - t0, 3),
-        "seconds_load": round(t_load, 3),
+        "seconds": round(seconds, 3),
+        "seconds_load": round(seconds_load, 3),
         "seconds_per_image_mean": round(float(np.mean(per_image_s)), 4) if per_image_s else 0.0,
-        "seconds_per_image_wall": round(wall_per_image, 4) if per_image_s else 0.0,
-        "seconds_per_image_steady": round(steady, 4) if per_image_s else 0.0,
-        "workers": n_workers,
-        "seconds_photo_read": round(io_s, 3),
-        "seconds_merge": round(t_merge, 3),
-        "width_method": _width_method_label(cfg, images_dir, photos_missing),
-        "width_calibration": gauge_summary,
-        "cloud_source": cloud_source,
+        "seconds_per_image_wall": round(mapped.wall_per_image, 4) if per_image_s else 0.0,
+        "seconds_per_image_steady": round(mapped.steady, 4) if per_image_s else 0.0,
+        "workers": mapped.workers,
+        "seconds_photo_read": round(mapped.io_s, 3),
+        "seconds_merge": round(seconds_merge, 3),
+        "width_method": width_method,
+        "width_calibration": width_calibration,
+        "cloud_source": inputs.cloud_source,
         "no_bridge": no_bridge,
-        "cloud_points": len(cloud.xyz),
+        "cloud_points": len(inputs.cloud.xyz),
         "georeferenced": bool(geo.georeferenced),
         "epsg": geo.epsg,
         "method": cfg.method,
@@ -584,7 +674,99 @@ def run_mapping(
         if len(df)
         else 0.0,
     }
+
+
+def run_mapping(
+    sparse_dir: SparseLayout | Path,
+    cloud_dir: CloudLayout | Path,
+    defects_dir: DefectsLayout | Path,
+    out_dir: MappingLayout | Path,
+    *,
+    elements_dir: ElementsLayout | Path | None = None,
+    images_dir: ImagesLayout | Path | None = None,
+    gauges_csv: Path | None = None,
+    config: MappingConfig | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> MappingResult:
+    """Map the defects of one inspection into 3-D and write ``out_dir``.
+
+    Parameters
+    ----------
+    sparse_dir : SparseLayout or Path
+        ``sparse_reconstruction`` stage (model with distortion, georeference).
+    cloud_dir : CloudLayout or Path
+        ``georeferenced_cloud`` stage (its cloud in the local frame).
+    defects_dir : DefectsLayout or Path
+        ``defect_masks`` stage (the defect table, a mask per photo by ``PhotoId.name``).
+    out_dir : MappingLayout or Path
+        Empty folder to write into.
+    elements_dir : ElementsLayout or Path, optional
+        ``element_labels`` stage; its labelled cloud is used (and each defect gets its
+        element) when it exists.
+    images_dir : ImagesLayout or Path, optional
+        The ``flight_images`` stage (its photos), or a folder holding the photos under
+        their paths in the upload; read when ``config.width_method`` is ``photometric``.
+    gauges_csv : Path, optional
+        The upload's crack gauges file (``ImagesLayout.gauges_csv``: site readings of
+        crack widths, :mod:`bridge_pipeline.mapping.gauges`). With photometric widths
+        they calibrate every crack's widths
+        (:func:`~bridge_pipeline.mapping.gauges.fit_width_calibration`); with mask widths
+        they are compared only. The summary has each reading and the width and GSD the
+        photos gave for its crack.
+    workers : int, optional
+        Processes mapping photos in parallel (default: the cores, at most 4; 1 maps in this
+        process). Each worker loads the model and receives the cloud once.
+    """
+    cfg = config or MappingConfig()
+    t0 = time.perf_counter()
+    sparse, defects = SparseLayout.of(sparse_dir), DefectsLayout.of(defects_dir)
+    elements = None if elements_dir is None else ElementsLayout.of(elements_dir)
+    photos_dir = _photos_dir(images_dir)
+    inputs = _load_inputs(sparse, CloudLayout.of(cloud_dir), defects, elements)
+    t_load = time.perf_counter() - t0
+    calibrating = cfg.width_method == "photometric" and photos_dir is not None
+    gauges, gauge_problem = _read_gauges(gauges_csv, calibrating)
+    jobs, counts = _photo_jobs(inputs.table, inputs.views)
+    ctx = _PhotoContext(inputs.views, inputs.cloud, cfg, defects, photos_dir)
+    mapped = _map_photos(ctx, jobs, counts, sparse, workers, progress)
+    t2 = time.perf_counter()
+    merged = merge_observations(mapped.observations, cfg)
+    t_merge = time.perf_counter() - t2
+    merged, gauge_summary = _site_readings(
+        gauges, gauge_problem, inputs.views, merged, calibrating, mapped.photos_missing, photos_dir
+    )
+    t3 = time.perf_counter()
+    support, no_bridge = _confirm(merged, inputs, cfg, defects, elements)
+    t_confirm = time.perf_counter() - t3
+    pairs = list(zip(merged, support, strict=True))
+    geo = inputs.model.georeference
+    candidates = candidates_table(
+        [d for d, s in pairs if not s.confirmed],
+        [s for _, s in pairs if not s.confirmed],
+        inputs.elements,
+        geo,
+    )
+    confirmed = [d for d, s in pairs if s.confirmed]
+    df = defects3d_table(confirmed, inputs.elements, geo, [s for _, s in pairs if s.confirmed])
+    out = MappingLayout.of(out_dir)
+    _write_outputs(out, df, candidates, confirmed, inputs.cloud)
+    summary = _summary(
+        cfg,
+        inputs,
+        df,
+        candidates,
+        _confirmation_summary(cfg, support, t_confirm),
+        counts,
+        mapped,
+        seconds=time.perf_counter() - t0,
+        seconds_load=t_load,
+        seconds_merge=t_merge,
+        width_method=_width_method_label(cfg, photos_dir, mapped.photos_missing),
+        width_calibration=gauge_summary,
+        no_bridge=no_bridge,
+    )
     text = json.dumps(summary, indent=1, default=str)
-    write_text_atomic(out_dir / SUMMARY_FILE, text)
+    write_text_atomic(out.summary, text)
     # what the file says, so callers and the file agree on every value's type
-    return MappingResult(out_dir=out_dir, summary=json.loads(text), defects=df)
+    return MappingResult(out_dir=out.dir, summary=json.loads(text), defects=df)

@@ -19,24 +19,22 @@ from dagster import (
 )
 from pydantic import Field
 
-from bridge_pipeline.mapping import GAUGES_FILE, MAPPING_PRESETS, MappingError, run_mapping
-from bridge_pipeline.orchestration.assets.defect_masks import STAGE as DEFECTS_STAGE
+from bridge_pipeline.core.layout import UPLOAD_GAUGES_FILE, ElementsLayout, MappingLayout
+from bridge_pipeline.mapping import MAPPING_PRESETS, MappingError, run_mapping
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
-from bridge_pipeline.orchestration.assets.dense_reconstruction import (
-    CLOUD_STAGE,
-    georeferenced_cloud,
-)
-from bridge_pipeline.orchestration.assets.element_labels import STAGE as ELEMENTS_STAGE
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
-from bridge_pipeline.orchestration.assets.flight_images import STAGE as IMAGES_STAGE
-from bridge_pipeline.orchestration.assets.sparse_reconstruction import STAGE as SPARSE_STAGE
+from bridge_pipeline.orchestration.assets.flight_images import flight_images
+from bridge_pipeline.orchestration.assets.georeferenced_cloud import georeferenced_cloud
+from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
+from bridge_pipeline.orchestration.versions import code_version
 
-STAGE = "mapped_defects"
+# imported by the assets downstream (damage cubes, report)
+STAGE = MappingLayout.stage
 
 
 class MappedDefectsConfig(Config):
@@ -46,15 +44,15 @@ class MappedDefectsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags("mapped_defects"),
-    deps=[georeferenced_cloud, defect_masks, element_labels],
-    code_version=f"1-{MAPPING_PRESETS['default'].hash[:8]}",
+    op_tags=stage_op_tags(STAGE),
+    deps=[flight_images, sparse_reconstruction, georeferenced_cloud, defect_masks, element_labels],
+    code_version=code_version("mapped_defects"),
     group_name="damage",
     kinds={"numpy", "parquet"},
     check_specs=[
         AssetCheckSpec(
             "mapped_share",
-            asset="mapped_defects",
+            asset=STAGE,
             blocking=False,
             description="At least half the defects detected in the photos found a surface in "
             "the point cloud; a failure means a sparse or misaligned cloud, and the defects "
@@ -62,10 +60,10 @@ class MappedDefectsConfig(Config):
         ),
         AssetCheckSpec(
             "width_calibration",
-            asset="mapped_defects",
+            asset=STAGE,
             blocking=False,
             description="Photometric crack widths are calibrated to the site comparator "
-            "readings (crack_gauges.csv); a failure means the widths, and the condition "
+            f"readings ({UPLOAD_GAUGES_FILE}); a failure means the widths, and the condition "
             "states that depend on them, read the crack as photographed, margin included.",
         ),
     ],
@@ -76,38 +74,66 @@ def mapped_defects(
     context: AssetExecutionContext, config: MappedDefectsConfig, store: StoreResource
 ) -> MaterializeResult:
     cfg = preset_with_overrides(MAPPING_PRESETS, config.preset, cell_px=config.cell_px)
-    key = inspection_key(context)
-    st = store.get()
-    elements = st.stage_dir(key, ELEMENTS_STAGE) if st.has_stage(key, ELEMENTS_STAGE) else None
+    lay = store.layout(inspection_key(context))
+    elements = lay.elements if lay.has(ElementsLayout) else None
 
     def progress(done: int, total: int, name: str) -> None:
         if done % 10 == 0 or done == total:
             context.log.info(f"mapping: {done}/{total} photos ({name})")
 
     try:
-        with st.write_stage(key, STAGE) as out:
+        with lay.writing(MappingLayout) as out:
             result = run_mapping(
-                st.stage_dir(key, SPARSE_STAGE),
-                st.stage_dir(key, CLOUD_STAGE),
-                st.stage_dir(key, DEFECTS_STAGE),
+                lay.sparse,
+                lay.cloud,
+                lay.defects,
                 out,
                 elements_dir=elements,
-                images_dir=st.stage_dir(key, IMAGES_STAGE) / "images",
-                gauges_csv=st.stage_dir(key, IMAGES_STAGE) / GAUGES_FILE,
+                images_dir=lay.images,
+                gauges_csv=lay.images.gauges_csv,
                 config=cfg,
                 progress=progress,
             )
     except MappingError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     s = result.summary
-    folder = st.stage_dir(key, STAGE)
-    preview = folder / "preview_top.png"
+    done = lay.mapping
+    preview = done.preview_top
+    return MaterializeResult(
+        metadata={
+            "defects": s["defects"],
+            "candidates": s["candidates"],
+            "confirmation": MetadataValue.json(s["confirmation"]),
+            "defects_by_type": MetadataValue.json(s["defects_by_type"]),
+            "without_element": s["defects_without_element"],
+            "elements": "element_labels"
+            if elements is not None
+            else "none (element_labels not materialized)",
+            "observations": MetadataValue.json(s["observations"]),
+            "crack_length_m_total": s["crack_length_m_total"],
+            "seconds_per_image": s["seconds_per_image_mean"],
+            "width_method": s["width_method"],
+            "width_calibration": MetadataValue.json(_calibration_md(s["width_calibration"])),
+            "epsg": s["epsg"] or 0,
+            "config": f"{config.preset} ({s['config_hash'][:8]})",
+            "table": MetadataValue.path(str(done.table)),
+            **(
+                {"preview": image_md(preview, title="defects from above")}
+                if preview.is_file()
+                else {}
+            ),
+        },
+        check_results=[_mapped_share_check(s), _calibration_check(s)],
+    )
+
+
+def _mapped_share_check(s: dict) -> AssetCheckResult:
+    """WARN when fewer than half the photo defects found a surface in the cloud (a sparse
+    or misaligned cloud): the mapped ones stand, the others are missing from 3-D."""
     o = s["observations"]
     total = sum(o.values())
     share = o["mapped"] / total if total else 1.0
-    # WARN when fewer than half the photo defects found a surface in the cloud (a sparse
-    # or misaligned cloud): the mapped ones stand, the others are missing from 3-D.
-    check = AssetCheckResult(
+    return AssetCheckResult(
         check_name="mapped_share",
         passed=share >= 0.5,
         severity=AssetCheckSeverity.WARN,
@@ -118,34 +144,10 @@ def mapped_defects(
         "photos the model did not register",
         metadata={"mapped_share": round(share, 3), **{k: int(v) for k, v in o.items()}},
     )
-    return MaterializeResult(
-        metadata={
-            "defects": s["defects"],
-            "candidates": s["candidates"],
-            "confirmation": MetadataValue.json(s["confirmation"]),
-            "defects_by_type": MetadataValue.json(s["defects_by_type"]),
-            "without_element": s["defects_without_element"],
-            "elements": "element_labels" if elements else "none (element_labels not materialized)",
-            "observations": MetadataValue.json(s["observations"]),
-            "crack_length_m_total": s["crack_length_m_total"],
-            "seconds_per_image": s["seconds_per_image_mean"],
-            "width_method": s["width_method"],
-            "width_calibration": MetadataValue.json(_calibration_md(s["width_calibration"])),
-            "epsg": s["epsg"] or 0,
-            "config": f"{config.preset} ({s['config_hash'][:8]})",
-            "table": MetadataValue.path(str(folder / "defects3d.parquet")),
-            **(
-                {"preview": image_md(preview, title="defects from above")}
-                if preview.is_file()
-                else {}
-            ),
-        },
-        check_results=[check, _calibration_check(s)],
-    )
 
 
 def _calibration_md(cal: dict) -> dict:
-    """The site-reading calibration without the per-reading lists (in mapping.json)."""
+    """The site-reading calibration without the per-reading lists (in the summary)."""
     return {k: v for k, v in cal.items() if not isinstance(v, list | tuple)}
 
 
@@ -163,7 +165,7 @@ def _calibration_check(s: dict) -> AssetCheckResult:
     elif photometric:
         text = (
             f"photometric widths are not calibrated ({cal['why']}): they include the "
-            "crack's darkened margin and read too wide; add crack_gauges.csv to the upload"
+            f"crack's darkened margin and read too wide; add {UPLOAD_GAUGES_FILE} to the upload"
         )
     else:
         text = f"mask widths (whole pixels); {cal['why']}"
