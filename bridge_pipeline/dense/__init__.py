@@ -25,8 +25,8 @@ from bridge_pipeline.dense.depth import (
 )
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
-from bridge_pipeline.dense.pipeline import run_dense
 from bridge_pipeline.dense.result import DenseResult, read_dense_result
+from bridge_pipeline.dense.stage import run_dense
 
 __all__ = [
     "DENSE_PRESETS",

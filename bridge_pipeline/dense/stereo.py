@@ -34,7 +34,7 @@ from bridge_pipeline.dense.views import (
 __all__ = ["cpu_depth_maps"]
 
 # the stage's one logger (the name its log lines have always had)
-log = logging.getLogger("bridge_pipeline.dense.pipeline")
+log = logging.getLogger("bridge_pipeline.dense")
 
 
 def cpu_depth_maps(

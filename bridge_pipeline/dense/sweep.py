@@ -38,7 +38,7 @@ from bridge_pipeline.dense.views import (
 __all__ = ["plane_pass"]
 
 # the stage's one logger (the name its log lines have always had)
-log = logging.getLogger("bridge_pipeline.dense.pipeline")
+log = logging.getLogger("bridge_pipeline.dense")
 
 
 def plane_pass(

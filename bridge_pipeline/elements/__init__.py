@@ -14,7 +14,6 @@ from bridge_pipeline.elements.io import (
     previous_in_frame,
     read_labelled,
     recipe_change,
-    run_elements,
 )
 from bridge_pipeline.elements.recipe import (
     AASHTO_BY_TYPE,
@@ -32,6 +31,7 @@ from bridge_pipeline.elements.segment import (
     element_table,
     segment,
 )
+from bridge_pipeline.elements.stage import run_elements
 
 __all__ = [
     "AASHTO_BY_TYPE",

@@ -1,7 +1,6 @@
 """Asset ``damage_cubes``: the report's damage cubes, AASHTO states, ids kept over years.
 
-A thin adapter over :func:`bridge_pipeline.cubes.build_damage_cubes` (the photo behind each
-defect's best image from :func:`bridge_pipeline.cubes.photo_files_by_name`). Defects are matched
+A thin adapter over :func:`bridge_pipeline.cubes.stage.run_damage_cubes`. Defects are matched
 to the latest earlier inspection of the same bridge that has damage cubes (found through
 the store; its key is in the metadata): a matched defect keeps its id and reports its
 growth. A rerun of an earlier inspection does not mark this one stale by itself
@@ -22,18 +21,12 @@ from dagster import (
 )
 from pydantic import Field
 
-from bridge_pipeline.core.contracts import ELEMENTS
 from bridge_pipeline.core.layout import CubesLayout, ElementsLayout
 from bridge_pipeline.cubes import (
     CUBES_PRESETS,
-    build_damage_cubes,
-    photo_files_by_name,
-    read_damage_cubes,
-    write_cubes,
 )
 from bridge_pipeline.cubes.plausibility import check_record
-from bridge_pipeline.elements.io import no_bridge_reason
-from bridge_pipeline.mapping import read_defects3d
+from bridge_pipeline.cubes.stage import run_damage_cubes
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.assets.mapped_defects import mapped_defects
@@ -41,9 +34,9 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_re
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
+from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
-from bridge_pipeline.reconstruction import read_georeference
 
 
 class DamageCubesConfig(Config):
@@ -84,25 +77,13 @@ def damage_cubes(
 ) -> MaterializeResult:
     cfg = preset_with_overrides(CUBES_PRESETS, config.preset)
     lay = store.layout(inspection_key(context))
-    defects = read_defects3d(lay.mapping)
-    labelled = lay.has(ElementsLayout)
-    prev = lay.previous(CubesLayout)
+    prev = previous_inspection("damage_cubes", lay)
     try:
-        result = build_damage_cubes(
-            defects,
-            bridge_id=lay.key.bridge,
-            inspection_date=lay.key.date,
-            georeference=read_georeference(lay.sparse),
-            elements=ELEMENTS.read(lay.elements.table) if labelled else None,
-            previous=read_damage_cubes(prev.cubes) if prev else None,
-            config=cfg,
-            image_suffix=photo_files_by_name(lay.images),
-            no_bridge=no_bridge_reason(lay.elements) if labelled else None,
-        )
+        with lay.writing(CubesLayout) as out:
+            run = run_damage_cubes(lay, out, cfg, previous=prev)
     except ValueError as exc:
         raise Failure(f"damage cubes: {exc}", allow_retries=False) from exc
-    with lay.writing(CubesLayout) as out:
-        write_cubes(result, out)
+    result, defects = run.result, run.defects3d
     s = result.summary
     c = result.cubes
     worst = c.sort_values(["condition_state", "max_width_mm"], ascending=False).head(10)

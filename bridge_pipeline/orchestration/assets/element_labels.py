@@ -27,7 +27,6 @@ from pydantic import Field
 from bridge_pipeline.core.layout import (
     BRIDGE_RECIPE_FILE,
     ElementsLayout,
-    SparseLayout,
 )
 from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
 from bridge_pipeline.orchestration.assets.georeferenced_cloud import georeferenced_cloud
@@ -35,6 +34,7 @@ from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_re
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
@@ -78,7 +78,7 @@ def element_labels(
     context: AssetExecutionContext, config: ElementLabelsConfig, store: StoreResource
 ) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
-    prev = lay.previous(ElementsLayout, SparseLayout) if config.carry_over else None
+    prev = previous_inspection("element_labels", lay) if config.carry_over else None
     try:
         with lay.writing(ElementsLayout) as out:
             result = run_elements(

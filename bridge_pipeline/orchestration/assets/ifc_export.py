@@ -1,6 +1,6 @@
 """Asset ``ifc_export``: the as-built bridge model for BIM (IFC 4.3, IFC4X3_ADD2).
 
-A thin adapter over :func:`bridge_pipeline.export.write_ifc`: bridge, elements with mesh
+A thin adapter over :func:`bridge_pipeline.export.stage.export_ifc`: bridge, elements with mesh
 geometry, each damage cube an ``IfcSurfaceFeature`` DEFECT, map conversion to the CRS.
 Without ``element_labels`` the file still carries every defect (metadata says so). The
 bridge's name is the upload's (``flight.json``'s ``bridge_name``), else the bridge id.
@@ -11,11 +11,7 @@ from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, ass
 from bridge_pipeline.core.layout import (
     IfcLayout,
 )
-from bridge_pipeline.export import (
-    flight_bridge_name,
-    write_ifc,
-)
-from bridge_pipeline.orchestration.assets._export_inputs import elements_note, export_inputs
+from bridge_pipeline.export.stage import elements_source, export_ifc
 from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
@@ -38,25 +34,12 @@ from bridge_pipeline.orchestration.versions import code_version
 )
 def ifc_export(context: AssetExecutionContext, store: StoreResource) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
-    key = lay.key
-    cubes, conditions, geo, elements, xyz, index = export_inputs(lay)
     with lay.writing(IfcLayout) as out:
-        summary = write_ifc(
-            out.ifc(key),
-            elements=elements,
-            points_xyz_local=xyz,
-            point_element_index=index,
-            cubes=cubes,
-            georeference=geo,
-            bridge_id=key.bridge,
-            bridge_name=flight_bridge_name(lay.images, key.bridge),
-            inspection_date=key.date,
-            element_conditions=conditions,
-        )
+        summary = export_ifc(lay, out)
     return MaterializeResult(
         metadata={
             **summary.to_metadata(),
-            "elements_source": elements_note(lay),
-            "file": MetadataValue.path(str(lay.ifc.ifc(key))),
+            "elements_source": elements_source(lay),
+            "file": MetadataValue.path(str(lay.ifc.ifc(lay.key))),
         }
     )

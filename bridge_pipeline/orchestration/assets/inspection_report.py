@@ -10,7 +10,7 @@ else by its id.
 
 from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, asset
 
-from bridge_pipeline.core.layout import CubesLayout, ElementsLayout, ReportLayout
+from bridge_pipeline.core.layout import ElementsLayout, ReportLayout
 from bridge_pipeline.cubes import read_damage_cubes, read_element_conditions
 from bridge_pipeline.export import flight_bridge_name
 from bridge_pipeline.mapping import read_candidates, read_defects3d
@@ -26,6 +26,7 @@ from bridge_pipeline.orchestration.assets.revit_csv import revit_csv
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
+from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import read_georeference
@@ -55,7 +56,7 @@ from bridge_pipeline.report import export_links, run_report
 )
 def inspection_report(context: AssetExecutionContext, store: StoreResource) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
-    prev = lay.previous(CubesLayout)
+    prev = previous_inspection("inspection_report", lay)
     geo = read_georeference(lay.sparse)
     with lay.writing(ReportLayout) as out:
         result = run_report(

@@ -1,18 +1,14 @@
 """Asset ``revit_csv``: the CSV a Dynamo graph reads to place the damage cubes in Revit.
 
-A thin adapter over :func:`bridge_pipeline.export.write_revit_csv` (docs/revit.md).
+A thin adapter over :func:`bridge_pipeline.export.stage.export_revit_csv` (docs/revit.md).
 """
 
 from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, asset
 
 from bridge_pipeline.core.layout import (
-    ElementsLayout,
     RevitLayout,
 )
-from bridge_pipeline.cubes import read_damage_cubes
-from bridge_pipeline.export import (
-    write_revit_csv,
-)
+from bridge_pipeline.export.stage import export_revit_csv
 from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
 from bridge_pipeline.orchestration.assets.georeferenced_cloud import georeferenced_cloud
@@ -21,7 +17,6 @@ from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
-from bridge_pipeline.reconstruction import read_georeference
 
 
 @asset(
@@ -36,16 +31,11 @@ from bridge_pipeline.reconstruction import read_georeference
 )
 def revit_csv(context: AssetExecutionContext, store: StoreResource) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
-    cubes = read_damage_cubes(lay.cubes).damage_cubes
-    geo = read_georeference(lay.sparse)
-    cloud = lay.elements.las if lay.has(ElementsLayout) else lay.cloud.las
-    las = cloud.relative_to(lay.dir).as_posix()
     with lay.writing(RevitLayout) as out:
-        write_revit_csv(out.csv, cubes, point_cloud_file=las, georeference=geo)
+        written = export_revit_csv(lay, out)
     return MaterializeResult(
         metadata={
-            "rows": len(cubes),
-            "point_cloud_file": las,
+            **written,
             "file": MetadataValue.path(str(lay.revit.csv)),
             "how_to": "docs/revit.md",
         }
