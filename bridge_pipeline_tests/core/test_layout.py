@@ -60,6 +60,9 @@ def test_every_stage_layout_is_named_like_its_asset():
     }
     stages = {c.stage for c in L.STAGE_LAYOUTS}
     assert stages == assets
+    # and each asset is defined in a module of its name (docs/architecture.md, "Names")
+    modules = {p.stem for p in (PACKAGE / "orchestration" / "assets").glob("[!_]*.py")}
+    assert modules == assets
     assert all(issubclass(c, StageLayout) for c in L.STAGE_LAYOUTS)
 
 
