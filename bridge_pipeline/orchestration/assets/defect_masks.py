@@ -85,8 +85,3 @@ def defect_masks(
             **({"overlay": image_md(sample, title=sample.stem)} if sample else {}),
         }
     )
-
-
-def output_names(files: list[str]) -> list[str]:
-    """Unique mask names from catalogue paths (transitional; use ``PhotoId(f).name``)."""
-    return [PhotoId(f).name for f in files]
