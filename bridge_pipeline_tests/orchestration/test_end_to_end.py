@@ -14,6 +14,9 @@ import json
 
 import pytest
 
+from bridge_pipeline.core import contracts as C
+from bridge_pipeline.core.layout import InspectionLayout
+from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.commands import process_upload
 from bridge_pipeline.synthetic import SynthConfig, generate
 from bridge_pipeline.synthetic.evaluate import (
@@ -63,6 +66,22 @@ def test_the_record_end_to_end_same_upload_same_record(flight, instance, tmp_pat
     one, two = a / "T-E2E-1" / "2024-05-02", b / "T-E2E-1" / "2024-05-02"
     differ = [f for f in SAME_FILES if not filecmp.cmp(one / f, two / f, shallow=False)]
     assert differ == []
+
+    # every table that crosses stages, as the stages wrote it, follows its contract
+    for up in flight:
+        lay = InspectionLayout(LocalArtifactStore(a), InspectionKey(up.parent.name, up.name))
+        tables = {
+            C.CATALOGUE: lay.images.catalogue,
+            C.DEFECTS: lay.defects.table,
+            C.ELEMENTS: lay.elements.table,
+            C.DEFECTS3D: lay.mapping.table,
+            C.CANDIDATES: lay.mapping.candidates,
+            C.DAMAGE_CUBES: lay.cubes.table,
+            C.ELEMENT_CONDITIONS: lay.cubes.conditions,
+        }
+        assert set(tables) == set(C.TABLE_CONTRACTS)
+        for contract, path in tables.items():
+            assert tuple(contract.read(path).columns) == contract.columns, contract.name
 
     scores, truths = [], []
     for up in flight:
