@@ -63,6 +63,7 @@ __all__ = [
     "RevitLayout",
     "SparseLayout",
     "StageLayout",
+    "photo_name",
 ]
 
 # --- the landing zone: what an upload may carry beside its photos (docs/ingest.md) ---
@@ -108,9 +109,16 @@ class PhotoId:
         return photo if isinstance(photo, PhotoId) else cls(str(photo))
 
 
-def photo_name(photo: PhotoId | str) -> str:
-    """The file-safe name of a photo given by its upload path (see :class:`PhotoId`)."""
-    return PhotoId.of(photo).name
+def photo_name(image: PhotoId | str) -> str:
+    """The file-safe name of a photo given as a per-photo table's ``image`` value: the
+    defect table holds the name already (:attr:`PhotoId.name`); a path in the upload (with
+    sub-folders or an image suffix) is converted."""
+    if isinstance(image, PhotoId):
+        return image.name
+    s = str(image)
+    if "/" in s or "\\" in s or PurePosixPath(s).suffix.lower() in IMAGE_SUFFIXES:
+        return PhotoId(s).name
+    return s
 
 
 S = TypeVar("S", bound="StageLayout")
@@ -134,6 +142,12 @@ class StageLayout:
         if isinstance(where, StageLayout):
             raise TypeError(f"expected the {cls.stage} folder, got the {where.stage} one")
         return cls(Path(where))
+
+    @classmethod
+    def relative(cls: type[S]) -> S:
+        """The stage's layout relative to the inspection folder (``defect_masks/...``): for
+        links inside an inspection, and for a file's name in a message."""
+        return cls(Path(cls.stage))
 
     def __fspath__(self) -> str:
         return str(self.dir)

@@ -23,7 +23,6 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -966,4 +965,4 @@ def build_damage_cubes(
 
 def _overlay_name(photo_name: str) -> str:
     """File name of a photo's overlay in the defect stage (its file-safe name's)."""
-    return DefectsLayout(Path()).overlay(photo_name).name
+    return DefectsLayout.relative().overlay(photo_name).name

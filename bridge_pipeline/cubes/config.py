@@ -8,29 +8,20 @@ asset can use it as its code version and record it in the artefact metadata.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 from bridge_pipeline.core.config import HashedConfig
-from bridge_pipeline.core.layout import DefectsLayout, ImagesLayout, ReportLayout, StageLayout
+from bridge_pipeline.core.layout import DefectsLayout, ImagesLayout, ReportLayout
 
 __all__ = ["CODE_VERSION", "CUBES_PRESETS", "CubesConfig"]
 
 # Bump when a change of code (not of parameters) changes the tables.
 CODE_VERSION = "cubes-2"
 
-_S = TypeVar("_S", bound=StageLayout)
-
-
-def _relative(cls: type[_S]) -> _S:
-    """The stage's layout relative to the inspection folder (``flight_images/...``)."""
-    return cls(Path(cls.stage))
-
-
 # Where the damage-cube links point by default, relative to the inspection folder.
-_IMAGE_DIR = _relative(ImagesLayout).images_dir.as_posix()
-_OVERLAY_DIR = _relative(DefectsLayout).overlays_dir.as_posix()
-_REPORT = _relative(ReportLayout).index.as_posix()
+_IMAGE_DIR = ImagesLayout.relative().images_dir.as_posix()
+_OVERLAY_DIR = DefectsLayout.relative().overlays_dir.as_posix()
+_REPORT = ReportLayout.relative().index.as_posix()
 
 
 @dataclasses.dataclass(frozen=True)

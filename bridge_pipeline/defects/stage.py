@@ -34,7 +34,7 @@ from bridge_pipeline.core import workers as core_workers
 from bridge_pipeline.core.atomic import atomic_dir, atomic_file
 from bridge_pipeline.core.contracts import DEFECT_COLUMNS
 from bridge_pipeline.core.imagefile import write_image_atomic
-from bridge_pipeline.core.layout import DefectsLayout, PhotoId
+from bridge_pipeline.core.layout import DefectsLayout
 from bridge_pipeline.defects.config import CODE_VERSION, DetectorConfig
 from bridge_pipeline.defects.detect import Detection, cached_model, detect_defects
 from bridge_pipeline.defects.imageio import read_image, to_bgr8
@@ -45,7 +45,6 @@ __all__ = [
     "DEFECT_SCHEMA",
     "DefectRunSummary",
     "draw_overlay",
-    "mask_name",
     "process_images",
     "write_defect_table",
     "write_mask_png",
@@ -162,13 +161,6 @@ def write_defect_table(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path
     with atomic_file(path) as tmp:
         pq.write_table(table, tmp)
     return Path(path)
-
-
-def mask_name(image: str) -> str:
-    """A photo's name for its mask, overlay and table rows: its path in the upload without
-    the suffix, sub-folders joined with ``__`` (``a/DJI_0001.JPG`` -> ``a__DJI_0001``):
-    :attr:`PhotoId.name <bridge_pipeline.core.layout.PhotoId.name>`."""
-    return PhotoId(image).name
 
 
 def _output_names(paths: Sequence[Path], names: Sequence[str] | None) -> list[str]:

@@ -390,7 +390,7 @@ def _create_core(con: sqlite3.Connection, geo: GeoInfo) -> None:
                 "EPSG",
                 geo.epsg,
                 _wkt1(crs),
-                f"projected CRS of the inspection ({SparseLayout(Path()).georeference.name})",
+                f"projected CRS of the inspection ({SparseLayout.relative().georeference.name})",
                 geo.crs_wkt or crs.to_wkt(),
             )
         )

@@ -632,7 +632,7 @@ def _points_by_element(
     if len(xyz) != len(idx):
         raise ValueError(
             f"points_xyz_local has {len(xyz)} points but point_element_index has {len(idx)} "
-            f"labels; pass the two arrays of the same {ElementsLayout(Path()).local_ply.name}"
+            f"labels; pass the two arrays of the same {ElementsLayout.relative().local_ply.name}"
         )
     keep = idx >= 0
     xyz, idx = xyz[keep], idx[keep].astype(np.int64)

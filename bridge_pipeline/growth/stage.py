@@ -53,6 +53,7 @@ from bridge_pipeline.core.layout import (
     ImagesLayout,
     PhotoId,
     SparseLayout,
+    photo_name,
 )
 from bridge_pipeline.defects.imageio import read_image, to_bgr8, to_gray8
 from bridge_pipeline.growth.align import (
@@ -432,16 +433,6 @@ def area_defect_mask(
     return (out > 0) & (np.asarray(defect_mask) != 0)
 
 
-def _photo_name(image: str) -> str:
-    """The file-safe name of a photo given as a per-photo table's ``image`` value: the
-    defect table holds the name already (``PhotoId.name``); a path in the upload (with
-    sub-folders or an image suffix) is converted."""
-    s = str(image)
-    if "/" in s or "\\" in s or Path(s).suffix.lower() in IMAGE_SUFFIXES:
-        return PhotoId(s).name
-    return s
-
-
 def _defect_rows(defects: DefectsLayout | None) -> dict[str, list[dict[str, Any]]]:
     """The defect table's rows per photo (by its file-safe name; empty without a table)."""
     if defects is None or not defects.table.is_file():
@@ -451,7 +442,7 @@ def _defect_rows(defects: DefectsLayout | None) -> dict[str, list[dict[str, Any]
     cols = ["image", "type", "contour_xy_px"]
     out: dict[str, list[dict[str, Any]]] = {}
     for r in pq.read_table(defects.table, columns=cols).to_pylist():
-        out.setdefault(_photo_name(r["image"]), []).append(r)
+        out.setdefault(photo_name(r["image"]), []).append(r)
     return out
 
 

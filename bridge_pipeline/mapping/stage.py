@@ -44,8 +44,8 @@ from bridge_pipeline.core.layout import (
     ElementsLayout,
     ImagesLayout,
     MappingLayout,
-    PhotoId,
     SparseLayout,
+    photo_name,
 )
 from bridge_pipeline.core.workers import n_workers as count_workers
 from bridge_pipeline.core.workers import one_thread_per_process
@@ -130,16 +130,6 @@ def _read_photo(photos_dir: Path, view: CameraView) -> np.ndarray | None:
     if path.suffix.lower() not in IMAGE_SUFFIXES or not path.is_file():
         return None
     return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-
-
-def _photo_name(image: Any) -> str:
-    """The file-safe name of a photo given as a per-photo table's ``image`` value: the
-    defect table holds the name already (``PhotoId.name``); a path in the upload (with
-    sub-folders or an image suffix) is converted."""
-    s = str(image)
-    if "/" in s or "\\" in s or Path(s).suffix.lower() in IMAGE_SUFFIXES:
-        return PhotoId(s).name
-    return s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -502,7 +492,7 @@ def _photo_jobs(
     jobs = []
     for image, group in table.groupby("image", sort=True) if len(table) else ():
         rows = group.to_dict("records")
-        name = _photo_name(image)
+        name = photo_name(image)
         if name not in views:
             counts["not_registered"] += len(rows)
             continue

@@ -100,7 +100,7 @@ def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
     """What a backfill over ``scope`` would run, without running anything."""
     from dagster import AssetKey
 
-    from bridge_pipeline.orchestration.assets.flight_images import STAGE as ROOT
+    from bridge_pipeline.core.layout import ImagesLayout
     from bridge_pipeline.orchestration.jobs import (
         input_checks,
         inspection_targets,
@@ -120,7 +120,7 @@ def plan_backfill(instance, defs, landing: Path, scope: Scope) -> BackfillPlan:
         input_checks=input_checks(store.get()) if isinstance(store, StoreResource) else None,
     )
     ingested = set()
-    for p in instance.get_materialized_partitions(AssetKey(ROOT)):
+    for p in instance.get_materialized_partitions(AssetKey(ImagesLayout.stage)):
         key = partition_inspection(p)
         if key is not None:
             ingested.add(key)

@@ -21,6 +21,7 @@ from bridge_pipeline.core.layout import (
     SparseLayout,
     StageLayout,
 )
+from bridge_pipeline.core.store import InspectionKey
 
 __all__ = ["PREVIOUS_READS", "previous_inspection", "previous_inspection_deps"]
 
@@ -34,10 +35,32 @@ PREVIOUS_READS: dict[str, tuple[type[StageLayout], ...]] = {
 }
 
 
-def previous_inspection(asset: str, layout: InspectionLayout) -> InspectionLayout | None:
+def previous_inspection(
+    asset: str, layout: InspectionLayout, date: str | None = None
+) -> InspectionLayout | None:
     """The previous inspection ``asset`` reads for ``layout``'s inspection; None for the
-    first inspection of a bridge (or one whose earlier inspections lack those stages)."""
-    return layout.previous(*PREVIOUS_READS[asset])
+    first inspection of a bridge (or one whose earlier inspections lack those stages).
+
+    ``date`` names it instead (an operator's override); it must be an earlier inspection
+    of the same bridge with those stages finished.
+
+    Raises
+    ------
+    ValueError
+        ``date`` is not a valid date, not earlier, or its inspection lacks the stages.
+    """
+    stages = PREVIOUS_READS[asset]
+    if not date:
+        return layout.previous(*stages)
+    key = layout.key
+    prev = InspectionLayout(layout.store, InspectionKey(key.bridge, date))
+    missing = [c.stage for c in stages if not prev.has(c)]
+    if prev.key.date >= key.date or missing:
+        raise ValueError(
+            f"{prev.key} cannot be the baseline of {key}: "
+            + ("it is not earlier" if prev.key.date >= key.date else f"{missing} not finished")
+        )
+    return prev
 
 
 def previous_inspection_deps() -> dict[AssetKey, tuple[AssetKey, ...]]:

@@ -23,9 +23,7 @@ from dagster import (
 
 from bridge_pipeline.core.scan import ScanState, poll_landing
 from bridge_pipeline.core.store import InspectionKey
-from bridge_pipeline.orchestration.assets.flight_images import (
-    CODE_VERSION as FLIGHT_IMAGES_CODE_VERSION,
-)
+from bridge_pipeline.images.catalogue import CODE_VERSION as INGEST_CODE_VERSION
 from bridge_pipeline.orchestration.jobs import (
     input_checks,
     inspection_job,
@@ -70,7 +68,7 @@ def already_ingested(instance, key: InspectionKey, content_hash: str) -> str | N
     if records:
         mat = records[0].asset_materialization
         version = (mat.tags or {}).get("dagster/data_version", "") if mat else ""
-        if version == ingest_data_version(content_hash, FLIGHT_IMAGES_CODE_VERSION):
+        if version == ingest_data_version(content_hash, INGEST_CODE_VERSION):
             return f"ingested by run {records[0].run_id}"
     going = inspection_runs_in_flight(
         instance, key.bridge, key.date, tags={UPLOAD_HASH_TAG: content_hash}, limit=1

@@ -18,42 +18,61 @@ import importlib
 __all__ = ["code_version", "code_versions"]
 
 
+def _m(package: str, module: str):
+    # by module path: a package may export a function of a submodule's name
+    return importlib.import_module(f"bridge_pipeline.{package}.{module}")
+
+
+def _hashed(module: tuple[str, str], presets: str) -> str:
+    """``<CODE_VERSION>-<default preset's hash>`` of a stage config module."""
+    mod = _m(*module)
+    return f"{mod.CODE_VERSION}-{getattr(mod, presets)['default'].hash[:8]}"
+
+
+def _detector() -> str:
+    d = _m("defects", "config")
+    return f"{d.CODE_VERSION}-{d.preset('default').config_hash()}"
+
+
+def _elements() -> str:
+    e = _m("elements", "segment")
+    return f"{e.CODE_VERSION}-{e.ElementsConfig().hash[:8]}"
+
+
+def _dense():
+    return _m("dense", "config").DENSE_PRESETS["default"]
+
+
+# asset -> how its version is made now (each reads only its own stage's modules: the
+# detector's hash reads the shipped model's bytes, once, for defect_masks alone)
+_VERSIONS = {
+    "flight_images": lambda: _m("images", "catalogue").CODE_VERSION,
+    # the detector's config hash covers its code version and the shipped model's bytes
+    "defect_masks": lambda: _detector(),
+    "sparse_reconstruction": lambda: _hashed(("reconstruction", "config"), "SPARSE_PRESETS"),
+    "dense_reconstruction": lambda: (
+        f"{_m('dense', 'config').DENSE_CODE_VERSION}-{_dense().stereo_hash[:8]}"
+    ),
+    "georeferenced_cloud": lambda: (
+        f"{_m('dense', 'config').CLOUD_CODE_VERSION}-{_dense().cloud_hash[:8]}"
+    ),
+    "element_labels": lambda: _elements(),
+    # these config hashes include the stage's CODE_VERSION
+    "growth_diffs": lambda: _hashed(("growth", "config"), "GROWTH_PRESETS"),
+    "mapped_defects": lambda: _hashed(("mapping", "config"), "MAPPING_PRESETS"),
+    "damage_cubes": lambda: _hashed(("cubes", "config"), "CUBES_PRESETS"),
+    "ifc_export": lambda: _m("export", "ifc").CODE_VERSION,
+    "revit_csv": lambda: _m("export", "revit").CODE_VERSION,
+    "gis_layers": lambda: _m("export", "gis").CODE_VERSION,
+    "inspection_report": lambda: _m("report", "stage").CODE_VERSION,
+}
+
+
 def code_versions() -> dict[str, str]:
     """Asset name -> code version, from the domain packages as they are now."""
-    # by module path: a package may export a function of a submodule's name
-    m = importlib.import_module
-    cubes = m("bridge_pipeline.cubes.config")
-    defects = m("bridge_pipeline.defects.config")
-    dense = m("bridge_pipeline.dense.config")
-    elements = m("bridge_pipeline.elements.segment")
-    gis, ifc, revit = (m(f"bridge_pipeline.export.{n}") for n in ("gis", "ifc", "revit"))
-    growth = m("bridge_pipeline.growth.config")
-    catalogue = m("bridge_pipeline.images.catalogue")
-    mapping = m("bridge_pipeline.mapping.config")
-    sparse = m("bridge_pipeline.reconstruction.config")
-    report = m("bridge_pipeline.report.stage")
-
-    d = dense.DENSE_PRESETS["default"]
-    sparse_hash = sparse.SPARSE_PRESETS["default"].hash[:8]
-    return {
-        "flight_images": catalogue.CODE_VERSION,
-        # the detector's config hash covers its code version and the shipped model's bytes
-        "defect_masks": f"{defects.CODE_VERSION}-{defects.preset('default').config_hash()}",
-        "sparse_reconstruction": f"{sparse.CODE_VERSION}-{sparse_hash}",
-        "dense_reconstruction": f"{dense.DENSE_CODE_VERSION}-{d.stereo_hash[:8]}",
-        "georeferenced_cloud": f"{dense.CLOUD_CODE_VERSION}-{d.cloud_hash[:8]}",
-        "element_labels": f"{elements.CODE_VERSION}-{elements.ElementsConfig().hash[:8]}",
-        # these config hashes include the stage's CODE_VERSION
-        "growth_diffs": f"{growth.CODE_VERSION}-{growth.GROWTH_PRESETS['default'].hash[:8]}",
-        "mapped_defects": f"{mapping.CODE_VERSION}-{mapping.MAPPING_PRESETS['default'].hash[:8]}",
-        "damage_cubes": f"{cubes.CODE_VERSION}-{cubes.CUBES_PRESETS['default'].hash[:8]}",
-        "ifc_export": ifc.CODE_VERSION,
-        "revit_csv": revit.CODE_VERSION,
-        "gis_layers": gis.CODE_VERSION,
-        "inspection_report": report.CODE_VERSION,
-    }
+    return {asset: make() for asset, make in _VERSIONS.items()}
 
 
 def code_version(asset: str) -> str:
-    """The code version of one asset (:func:`code_versions`)."""
-    return code_versions()[asset]
+    """The code version of one asset, from its domain package as it is now."""
+    return _VERSIONS[asset]()

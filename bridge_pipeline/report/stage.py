@@ -26,11 +26,15 @@ from bridge_pipeline.core.layout import (
     ReportLayout,
 )
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
+from bridge_pipeline.cubes import read_damage_cubes, read_element_conditions
 from bridge_pipeline.elements.io import no_bridge_reason, read_inspection_cloud
+from bridge_pipeline.export import flight_bridge_name
+from bridge_pipeline.mapping import read_candidates, read_defects3d
+from bridge_pipeline.reconstruction import read_georeference
 from bridge_pipeline.report.summary import make_thumbnail, worst_defects, write_report
 from bridge_pipeline.report.viewer import write_viewer
 
-__all__ = ["CODE_VERSION", "ReportResult", "export_links", "run_report"]
+__all__ = ["CODE_VERSION", "ReportResult", "export_links", "report_inspection", "run_report"]
 
 # Bumped when a change of code changes what the report and the viewer show: part of the
 # asset's code version (orchestration/versions.py).
@@ -194,3 +198,29 @@ def run_report(
         bridge_name=bridge_name,
     )
     return ReportResult(out.dir, report, viewer, len(thumbs), len(cloud.xyz))
+
+
+def report_inspection(
+    lay: InspectionLayout, out: ReportLayout, *, previous: InspectionLayout | None = None
+) -> ReportResult:
+    """The inspection's report and viewer from its layout (:func:`run_report`): the cubes,
+    condition record, mapped defects and candidates, the defect overlays, the cloud and
+    elements, the exports' links, and ``previous``'s cubes behind the viewer's toggle."""
+    geo = read_georeference(lay.sparse)
+    return run_report(
+        out,
+        bridge_id=lay.key.bridge,
+        inspection_date=lay.key.date,
+        cubes=read_damage_cubes(lay.cubes).damage_cubes,
+        conditions=read_element_conditions(lay.cubes),
+        mapped=read_defects3d(lay.mapping),
+        candidates=read_candidates(lay.mapping),
+        defects_dir=lay.defects,
+        cloud_dir=lay.cloud,
+        elements_dir=lay.elements if lay.has(ElementsLayout) else None,
+        origin_crs_m=geo.origin_crs_m if geo.georeferenced else None,
+        previous_cubes=read_damage_cubes(previous.cubes).damage_cubes if previous else None,
+        previous_date=previous.key.date if previous else None,
+        files=export_links(lay),
+        bridge_name=flight_bridge_name(lay.images, lay.key.bridge),
+    )

@@ -72,7 +72,7 @@ CONDITIONS_REQUIRED: tuple[str, ...] = (
 
 THUMB_MAX_PX = 360
 # where the page sends a reader for more, relative to the inspection folder
-_MAPPING = MappingLayout(Path(MappingLayout.stage))
+_MAPPING = MappingLayout.relative()
 _MISSING = {"", "none", "nan", "<na>", "null"}
 
 _CSS = """

@@ -398,17 +398,21 @@ def test_the_flight_files_bridge_name_is_the_ifc_bridges_long_name(tmp_path, bri
     from bridge_pipeline.export import flight_bridge_name
 
     images = _flight(tmp_path, bridge_name="Main Street over Red River")
-    s = write_ifc(
-        tmp_path / "named.ifc",
-        elements=bridge["elements"],
-        points_xyz_local=bridge["xyz"],
-        point_element_index=bridge["labels"],
-        cubes=bridge["cubes"],
-        georeference=bridge["georeference"],
-        bridge_id="BR-0042",
-        bridge_name=flight_bridge_name(images, "BR-0042"),
-        inspection_date="2026-05-01",
-    )
+
+    def write(name: str):
+        return write_ifc(
+            tmp_path / name,
+            elements=bridge["elements"],
+            points_xyz_local=bridge["xyz"],
+            point_element_index=bridge["labels"],
+            cubes=bridge["cubes"],
+            georeference=bridge["georeference"],
+            bridge_id="BR-0042",
+            bridge_name=flight_bridge_name(images, "BR-0042"),
+            inspection_date="2026-05-01",
+        )
+
+    s = write("named.ifc")
     model = ifcopenshell.open(str(s.path))  # kept: its entities live in it
     (ifc_bridge,) = model.by_type("IfcBridge")
     assert ifc_bridge.Name == "BR-0042" and ifc_bridge.LongName == "Main Street over Red River"
@@ -416,17 +420,7 @@ def test_the_flight_files_bridge_name_is_the_ifc_bridges_long_name(tmp_path, bri
     assert pset["bridge_id"] == "BR-0042" and pset["bridge_name"] == "Main Street over Red River"
     # without a name in the flight file the bridge id stands for it
     images.flight_json.write_text(json.dumps({"epsg": 32633}), encoding="utf-8")
-    s2 = write_ifc(
-        tmp_path / "unnamed.ifc",
-        elements=bridge["elements"],
-        points_xyz_local=bridge["xyz"],
-        point_element_index=bridge["labels"],
-        cubes=bridge["cubes"],
-        georeference=bridge["georeference"],
-        bridge_id="BR-0042",
-        bridge_name=flight_bridge_name(images, "BR-0042"),
-        inspection_date="2026-05-01",
-    )
+    s2 = write("unnamed.ifc")
     model2 = ifcopenshell.open(str(s2.path))
     (ifc_bridge,) = model2.by_type("IfcBridge")
     assert ifc_bridge.LongName == "BR-0042"

@@ -20,8 +20,6 @@ from bridge_pipeline.orchestration.partitions import inspection_key, inspection_
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
-STAGE = DefectsLayout.stage
-
 
 class DefectMasksConfig(Config):
     detector: str = Field(default="default", description=f"one of {list(DETECTORS)}")

@@ -24,8 +24,6 @@ from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
-STAGE = DenseLayout.stage
-
 
 class DenseReconstructionConfig(Config):
     preset: str = Field(default="default", description=f"one of {sorted(DENSE_PRESETS)}")
@@ -45,7 +43,7 @@ class DenseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags(STAGE),
+    op_tags=stage_op_tags(DenseLayout.stage),
     pool="gpu",
     deps=[sparse_reconstruction, flight_images],  # the model, and the photos it undistorts
     code_version=code_version("dense_reconstruction"),

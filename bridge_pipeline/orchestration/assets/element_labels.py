@@ -25,7 +25,6 @@ from dagster import (
 from pydantic import Field
 
 from bridge_pipeline.core.layout import (
-    BRIDGE_RECIPE_FILE,
     ElementsLayout,
 )
 from bridge_pipeline.elements import ElementsConfig, RecipeError, run_elements
@@ -39,8 +38,6 @@ from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
 # kept for importers of these names (orchestration/jobs.py used them)
-STAGE = ElementsLayout.stage
-RECIPE_FILE = BRIDGE_RECIPE_FILE
 
 
 class ElementLabelsConfig(Config):

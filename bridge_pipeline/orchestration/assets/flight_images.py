@@ -20,9 +20,6 @@ from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 from bridge_pipeline.orchestration.staleness import ingest_data_version
 from bridge_pipeline.orchestration.versions import code_version
 
-STAGE = ImagesLayout.stage
-CODE_VERSION = INGEST_CODE_VERSION
-
 
 @asset(
     partitions_def=inspection_partitions,
@@ -56,7 +53,7 @@ def flight_images(
     done = lay.images
     cat = result.catalogue
     return MaterializeResult(
-        data_version=DataVersion(ingest_data_version(upload.content_hash, CODE_VERSION)),
+        data_version=DataVersion(ingest_data_version(upload.content_hash, INGEST_CODE_VERSION)),
         metadata={
             "images": result.n_images,
             "excluded": len(result.excluded),

@@ -12,8 +12,7 @@ the bridge's later dates).
 from dagster import AssetExecutionContext, Config, Failure, MaterializeResult, MetadataValue, asset
 from pydantic import Field
 
-from bridge_pipeline.core.layout import GrowthLayout, InspectionLayout
-from bridge_pipeline.core.store import InspectionKey
+from bridge_pipeline.core.layout import GrowthLayout
 from bridge_pipeline.growth import (
     GROWTH_PRESETS,
     GrowthError,
@@ -28,7 +27,7 @@ from bridge_pipeline.orchestration.k8s import stage_op_tags
 from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
-from bridge_pipeline.orchestration.previous import PREVIOUS_READS, previous_inspection
+from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
@@ -40,26 +39,6 @@ class GrowthDiffsConfig(Config):
         description="compare with this inspection date of the same bridge instead of the "
         "latest earlier one",
     )
-
-
-def _baseline(lay: InspectionLayout, previous_date: str | None) -> InspectionLayout | None:
-    """The inspection to compare with: the date asked for (refused unless earlier and
-    finished), else the previous inspection's one rule (None for the first)."""
-    if not previous_date:
-        return previous_inspection(GrowthLayout.stage, lay)
-    key = lay.key
-    try:
-        prev = InspectionLayout(lay.store, InspectionKey(key.bridge, previous_date))
-    except ValueError as exc:
-        raise Failure(str(exc), allow_retries=False) from exc
-    missing = [c.stage for c in PREVIOUS_READS[GrowthLayout.stage] if not prev.has(c)]
-    if prev.key.date >= key.date or missing:
-        raise Failure(
-            f"{prev.key} cannot be the baseline of {key}: "
-            + ("it is not earlier" if prev.key.date >= key.date else f"{missing} not finished"),
-            allow_retries=False,
-        )
-    return prev
 
 
 @asset(
@@ -78,7 +57,10 @@ def growth_diffs(
 ) -> MaterializeResult:
     cfg = preset_with_overrides(GROWTH_PRESETS, config.preset)
     lay = store.layout(inspection_key(context))
-    prev = _baseline(lay, config.previous_date)
+    try:
+        prev = previous_inspection(GrowthLayout.stage, lay, config.previous_date)
+    except ValueError as exc:
+        raise Failure(str(exc), allow_retries=False) from exc
     try:
         with lay.writing(GrowthLayout) as out:
             if prev is None:

@@ -10,10 +10,7 @@ else by its id.
 
 from dagster import AssetExecutionContext, MaterializeResult, MetadataValue, asset
 
-from bridge_pipeline.core.layout import ElementsLayout, ReportLayout
-from bridge_pipeline.cubes import read_damage_cubes, read_element_conditions
-from bridge_pipeline.export import flight_bridge_name
-from bridge_pipeline.mapping import read_candidates, read_defects3d
+from bridge_pipeline.core.layout import ReportLayout
 from bridge_pipeline.orchestration.assets.damage_cubes import damage_cubes
 from bridge_pipeline.orchestration.assets.defect_masks import defect_masks
 from bridge_pipeline.orchestration.assets.element_labels import element_labels
@@ -29,8 +26,7 @@ from bridge_pipeline.orchestration.partitions import inspection_key, inspection_
 from bridge_pipeline.orchestration.previous import previous_inspection
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
-from bridge_pipeline.reconstruction import read_georeference
-from bridge_pipeline.report import export_links, run_report
+from bridge_pipeline.report.stage import report_inspection
 
 
 @asset(
@@ -57,25 +53,8 @@ from bridge_pipeline.report import export_links, run_report
 def inspection_report(context: AssetExecutionContext, store: StoreResource) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
     prev = previous_inspection("inspection_report", lay)
-    geo = read_georeference(lay.sparse)
     with lay.writing(ReportLayout) as out:
-        result = run_report(
-            out,
-            bridge_id=lay.key.bridge,
-            inspection_date=lay.key.date,
-            cubes=read_damage_cubes(lay.cubes).damage_cubes,
-            conditions=read_element_conditions(lay.cubes),
-            mapped=read_defects3d(lay.mapping),
-            candidates=read_candidates(lay.mapping),
-            defects_dir=lay.defects,
-            cloud_dir=lay.cloud,
-            elements_dir=lay.elements if lay.has(ElementsLayout) else None,
-            origin_crs_m=geo.origin_crs_m if geo.georeferenced else None,
-            previous_cubes=read_damage_cubes(prev.cubes).damage_cubes if prev else None,
-            previous_date=prev.key.date if prev else None,
-            files=export_links(lay),
-            bridge_name=flight_bridge_name(lay.images, lay.key.bridge),
-        )
+        result = report_inspection(lay, out, previous=prev)
     return MaterializeResult(
         metadata={
             "report": MetadataValue.path(str(lay.report.index)),

@@ -33,9 +33,6 @@ from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
 
-# imported by the assets downstream (damage cubes, report)
-STAGE = MappingLayout.stage
-
 
 class MappedDefectsConfig(Config):
     preset: str = Field(default="default", description=f"one of {sorted(MAPPING_PRESETS)}")
@@ -44,7 +41,7 @@ class MappedDefectsConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags(STAGE),
+    op_tags=stage_op_tags(MappingLayout.stage),
     deps=[flight_images, sparse_reconstruction, georeferenced_cloud, defect_masks, element_labels],
     code_version=code_version("mapped_defects"),
     group_name="damage",
@@ -52,7 +49,7 @@ class MappedDefectsConfig(Config):
     check_specs=[
         AssetCheckSpec(
             "mapped_share",
-            asset=STAGE,
+            asset=MappingLayout.stage,
             blocking=False,
             description="At least half the defects detected in the photos found a surface in "
             "the point cloud; a failure means a sparse or misaligned cloud, and the defects "
@@ -60,7 +57,7 @@ class MappedDefectsConfig(Config):
         ),
         AssetCheckSpec(
             "width_calibration",
-            asset=STAGE,
+            asset=MappingLayout.stage,
             blocking=False,
             description="Photometric crack widths are calibrated to the site comparator "
             f"readings ({UPLOAD_GAUGES_FILE}); a failure means the widths, and the condition "

@@ -35,8 +35,6 @@ from bridge_pipeline.orchestration.versions import code_version
 from bridge_pipeline.reconstruction import SPARSE_PRESETS, ReconstructionError, assess
 from bridge_pipeline.reconstruction.stage import run_sparse_stage
 
-# imported by the assets downstream (exports, elements, growth, mapping, cubes, report)
-STAGE = SparseLayout.stage
 # name: (blocking, description); ERROR results of a blocking check stop the stages
 # downstream of this one for the partition.
 _CHECKS = {
@@ -97,14 +95,14 @@ class SparseReconstructionConfig(Config):
 
 @asset(
     partitions_def=inspection_partitions,
-    op_tags=stage_op_tags(STAGE),
+    op_tags=stage_op_tags(SparseLayout.stage),
     deps=[flight_images],
     code_version=code_version("sparse_reconstruction"),
     group_name="reconstruction",
     kinds={"colmap"},
     tags={"bridge_pipeline/heavy": "cpu"},
     check_specs=[
-        AssetCheckSpec(name, asset=STAGE, blocking=blocking, description=description)
+        AssetCheckSpec(name, asset=SparseLayout.stage, blocking=blocking, description=description)
         for name, (blocking, description) in _CHECKS.items()
     ],
     description="COLMAP model (SIFT, GPS-guided matching, incremental mapping) in a "
@@ -115,7 +113,7 @@ def sparse_reconstruction(
 ) -> MaterializeResult:
     lay = store.layout(inspection_key(context))
     cfg = config.build()
-    prev = previous_inspection(STAGE, lay)
+    prev = previous_inspection(SparseLayout.stage, lay)
     try:
         with lay.writing(SparseLayout) as out:
             result, coreg = run_sparse_stage(
