@@ -1,4 +1,8 @@
-"""The code location: every asset, check, job and sensor of bridge_pipeline.
+"""The code location: the inspection graph and its control plane.
+
+The graph (every asset, check and ``inspection_job``) is built by
+:func:`bridge_pipeline.orchestration.graph.inspection_definitions`; this module adds the
+``cycle_backfill`` job and the sensors. Nothing in the package imports this module.
 
 The executor is chosen per deployment by ``$BRIDGE_PIPELINE_EXECUTOR`` (or the
 ``executor`` argument): unset or ``default``, Dagster's default (a process per step, or
@@ -8,35 +12,21 @@ per step, sized by the op tags in :mod:`bridge_pipeline.orchestration.k8s`).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import Any
 
-from dagster import Definitions, ExecutorDefinition
+from dagster import Definitions
 
-from bridge_pipeline.orchestration.assets import ALL_ASSETS
 from bridge_pipeline.orchestration.backfill_job import cycle_backfill
-from bridge_pipeline.orchestration.jobs import inspection_job
-from bridge_pipeline.orchestration.resources import default_resources
+from bridge_pipeline.orchestration.graph import (
+    EXECUTOR_ENV,
+    EXECUTORS,
+    inspection_definitions,
+    select_executor,
+)
 from bridge_pipeline.orchestration.sensors import flight_upload_sensor, stale_rerun_sensor
 
-EXECUTOR_ENV = "BRIDGE_PIPELINE_EXECUTOR"
-EXECUTORS = ("default", "k8s")
-
-
-def select_executor(choice: str | None = None) -> ExecutorDefinition | None:
-    """The executor for ``choice`` (default ``$BRIDGE_PIPELINE_EXECUTOR``); ``None`` keeps
-    Dagster's default."""
-    raw = choice if choice is not None else os.environ.get(EXECUTOR_ENV, "")
-    name = raw.strip().lower() or "default"
-    if name == "default":
-        return None
-    if name == "k8s":
-        # imported only here: the Kubernetes client is not needed by a local instance
-        from dagster_k8s import k8s_job_executor
-
-        return k8s_job_executor
-    raise ValueError(f"{EXECUTOR_ENV} / executor must be one of {EXECUTORS}, got {raw!r}")
+__all__ = ["EXECUTORS", "EXECUTOR_ENV", "build_definitions", "defs", "select_executor"]
 
 
 def build_definitions(
@@ -44,12 +34,11 @@ def build_definitions(
 ) -> Definitions:
     """All definitions, with ``resources`` overriding the environment's defaults and
     ``executor`` (``default`` or ``k8s``) overriding ``$BRIDGE_PIPELINE_EXECUTOR``."""
-    return Definitions(
-        assets=ALL_ASSETS,
-        jobs=[inspection_job, cycle_backfill],
+    return inspection_definitions(
+        resources,
+        executor=executor,
+        jobs=[cycle_backfill],
         sensors=[flight_upload_sensor, stale_rerun_sensor],
-        resources={**default_resources(), **(resources or {})},
-        executor=select_executor(executor),
     )
 
 

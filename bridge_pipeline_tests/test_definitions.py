@@ -27,6 +27,21 @@ def test_definitions_load_and_validate():
     assert "element_labels" in in_job  # every run names the elements (or says no bridge)
 
 
+def test_backfill_and_process_run_the_graph_the_code_location_serves():
+    """`process`, `backfill` and the cycle_backfill op build the graph with their own
+    resources; it must be the code location's graph, less the control plane."""
+    from bridge_pipeline.orchestration.graph import inspection_definitions
+
+    graph = inspection_definitions().resolve_asset_graph()
+    served = defs.resolve_asset_graph()
+    assert graph.get_all_asset_keys() == served.get_all_asset_keys()
+    assert graph.asset_check_keys == served.asset_check_keys
+    for key in served.get_all_asset_keys():
+        assert graph.get(key).code_version == served.get(key).code_version, key
+    named = {j.name for j in defs.resolve_all_job_defs() if not j.name.startswith("__")}
+    assert named == {"inspection_job", "cycle_backfill"}
+
+
 def test_every_stage_asset_uses_the_inspection_partitions():
     specs = list(defs.resolve_all_asset_specs())
     assert specs

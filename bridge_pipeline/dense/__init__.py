@@ -7,7 +7,6 @@ cloud) and :func:`clean_cloud` (filters, PLY / LAS / LAZ, renders). See ``docs/d
 from bridge_pipeline.dense.cloud import (
     CloudResult,
     FilterStep,
-    clean_cloud,
     filter_cloud,
     read_cloud_result,
     read_ply,
@@ -26,7 +25,7 @@ from bridge_pipeline.dense.depth import (
 from bridge_pipeline.dense.errors import DenseError
 from bridge_pipeline.dense.neighbours import Neighbour, select_neighbours
 from bridge_pipeline.dense.result import DenseResult, read_dense_result
-from bridge_pipeline.dense.stage import run_dense
+from bridge_pipeline.dense.stage import clean_cloud, run_dense
 
 __all__ = [
     "DENSE_PRESETS",

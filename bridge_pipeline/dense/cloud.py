@@ -1,4 +1,6 @@
-"""Stage 4: clean the fused cloud and write it georeferenced (PLY, LAS 1.4, LAZ).
+"""Stage 4's parts: the filters that clean the fused cloud and the writers of its PLY,
+LAS 1.4 and LAZ files. The entry, :func:`bridge_pipeline.dense.stage.clean_cloud`, sits in
+``stage.py`` beside ``run_dense``.
 
 Filters, in order (each records how many points it removed):
 
@@ -38,24 +40,24 @@ import laspy
 import numpy as np
 import open3d as o3d
 
-from bridge_pipeline.core.atomic import atomic_file, write_text_atomic
+from bridge_pipeline.core.atomic import atomic_file
 from bridge_pipeline.core.imagefile import write_image_atomic
-from bridge_pipeline.core.layout import CloudLayout, DenseLayout, SparseLayout
-from bridge_pipeline.dense.config import DENSE_PRESETS, DenseConfig
-from bridge_pipeline.dense.errors import DenseError
-from bridge_pipeline.reconstruction.georef import Georeference
-from bridge_pipeline.reconstruction.model import load_sparse_model
+from bridge_pipeline.core.layout import CloudLayout
+from bridge_pipeline.dense.config import DenseConfig
 
 __all__ = [
+    "MIN_CLEAN_POINTS",
     "CloudResult",
     "FilterStep",
-    "clean_cloud",
     "filter_cloud",
+    "principal_horizontal",
     "read_cloud_result",
     "read_ply",
     "render_view",
     "surface_density_pts_per_m2",
     "write_las",
+    "write_ply",
+    "write_png",
 ]
 
 log = logging.getLogger(__name__)
@@ -324,7 +326,7 @@ def render_view(
     return out.astype(np.uint8)
 
 
-def _principal_horizontal(xyz: np.ndarray) -> np.ndarray:
+def principal_horizontal(xyz: np.ndarray) -> np.ndarray:
     xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
     if len(xy) < 3:
         return np.array([1.0, 0.0, 0.0])
@@ -333,11 +335,11 @@ def _principal_horizontal(xyz: np.ndarray) -> np.ndarray:
     return np.array([d[0], d[1], 0.0]) / np.linalg.norm(d)
 
 
-def _write_png(path: Path, rgb: np.ndarray) -> None:
+def write_png(path: Path, rgb: np.ndarray) -> None:
     write_image_atomic(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
-def _write_ply(path: Path, xyz: np.ndarray, normals: np.ndarray, rgb: np.ndarray) -> None:
+def write_ply(path: Path, xyz: np.ndarray, normals: np.ndarray, rgb: np.ndarray) -> None:
     pcd = _pcd(xyz)
     pcd.normals = o3d.utility.Vector3dVector(normals.astype(float))
     pcd.colors = o3d.utility.Vector3dVector(rgb.astype(float) / 255.0)
@@ -375,138 +377,3 @@ def write_las(
     las.NormalX, las.NormalY, las.NormalZ = normals[:, 0], normals[:, 1], normals[:, 2]
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:
         las.write(fh, do_compress=laz)
-
-
-def clean_cloud(
-    dense_stage_dir: DenseLayout | Path,
-    sparse_stage_dir: SparseLayout | Path,
-    out_dir: CloudLayout | Path,
-    config: DenseConfig | str = "default",
-    *,
-    require_georeference: bool = False,
-) -> CloudResult:
-    """Filter the fused cloud of a dense stage and write it as PLY and (georeferenced) LAS.
-
-    Parameters
-    ----------
-    dense_stage_dir : DenseLayout or path
-        A finished dense stage folder (``fused.ply``).
-    sparse_stage_dir : SparseLayout or path
-        The sparse stage it came from (``georeference.json``, camera centres).
-    out_dir : CloudLayout or path
-        An empty folder (the store swaps it in whole when this returns).
-    config : DenseConfig or str
-    require_georeference : bool
-        Raise instead of writing a local-frame-only result when the model has no CRS.
-
-    Raises
-    ------
-    DenseError
-        No fused cloud, too few points left after filtering, or (with
-        ``require_georeference``) a model that is not georeferenced.
-    """
-    if isinstance(config, str):
-        config = DENSE_PRESETS[config]
-    dense, out = DenseLayout.of(dense_stage_dir), CloudLayout.of(out_dir)
-    if not dense.fused.is_file():
-        raise DenseError(f"no {dense.fused.name} in {dense.dir}; run the dense stage first")
-    model = load_sparse_model(sparse_stage_dir)
-    geo = model.georeference
-    if require_georeference and not geo.georeferenced:
-        raise DenseError(
-            "the sparse model is not georeferenced, so the cloud cannot be written in a map "
-            f"CRS (LAS): {geo.message}"
-        )
-    out.dir.mkdir(parents=True, exist_ok=True)
-    xyz, normals, rgb = read_ply(dense.fused)
-    centres = np.array(list(model.camera_centres_local().values()))
-    keep, steps = filter_cloud(xyz, config, camera_centres=centres, z_up_metres=geo.georeferenced)
-    for s in steps:
-        log.info("filter %s removed %d points (%d left)", s.name, s.removed, s.remaining)
-    if len(keep) < MIN_CLEAN_POINTS:
-        raise DenseError(
-            f"only {len(keep)} of {len(xyz)} fused points survive the filters "
-            f"({', '.join(f'{s.name}: -{s.removed}' for s in steps)}); the dense cloud is "
-            "mostly noise or the thresholds are too strict for this flight"
-        )
-    xyz, normals, rgb = xyz[keep], normals[keep], rgb[keep]
-    _write_ply(out.local_ply, xyz, normals, rgb)
-    files = {
-        "ply_local": _rel(out, out.local_ply),
-        "top": _rel(out, out.top_png),
-        "side": _rel(out, out.side_png),
-    }
-    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-    message, extent_crs, laz_written = _write_crs_files(out, files, geo, xyz, lo, hi, rgb, normals)
-    _write_renders(out, xyz, rgb, config)
-    result = CloudResult(
-        config_name=config.name,
-        config_hash=config.hash,
-        n_points_in=int(len(keep) + sum(s.removed for s in steps)),
-        n_points=len(xyz),
-        filters=tuple(steps),
-        density_pts_per_m2=surface_density_pts_per_m2(xyz),
-        extent_local_m={"min": lo.tolist(), "max": hi.tolist()},
-        georeferenced=bool(geo.georeferenced),
-        epsg=geo.epsg,
-        extent_crs_m=extent_crs,
-        message=message,
-        laz_written=laz_written,
-        files={**files, "summary": _rel(out, out.summary)},
-    )
-    write_text_atomic(out.summary, json.dumps(result.to_dict(), indent=2))
-    return result
-
-
-def _rel(out: CloudLayout, path: Path) -> str:
-    """``path`` relative to the stage folder (what ``files`` records)."""
-    return path.relative_to(out.dir).as_posix()
-
-
-def _write_crs_files(
-    out: CloudLayout,
-    files: dict[str, str],
-    geo: Georeference,
-    xyz: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    rgb: np.ndarray,
-    normals: np.ndarray,
-) -> tuple[str, dict[str, list[float]] | None, bool]:
-    """The LAS (and LAZ, with a backend) in the CRS when the model is georeferenced;
-    ``files`` gets them. Returns the message (why a file is missing), the CRS extent of
-    the local box ``lo``-``hi`` (metres) and whether the LAZ was written."""
-    message, extent_crs, laz_written = "", None, False
-    if geo.georeferenced and geo.crs_wkt:
-        xyz_crs = geo.to_crs(xyz)
-        offset = np.round(np.asarray(geo.origin_crs_m, float))
-        write_las(out.las, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset)
-        files["las"] = _rel(out, out.las)
-        if laspy.LazBackend.detect_available():
-            write_las(out.laz, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset, laz=True)
-            files["laz"] = _rel(out, out.laz)
-            laz_written = True
-        extent_crs = {
-            "min": geo.to_crs(lo[None])[0].tolist(),
-            "max": geo.to_crs(hi[None])[0].tolist(),
-        }
-    else:
-        message = (
-            "no LAS written: the sparse model is not georeferenced (no CRS), so the cloud "
-            f"exists only in the model's local frame ({out.local_ply.name}). {geo.message}"
-        )
-    if not laz_written and geo.georeferenced:
-        message = "no LAZ written: laspy has no LAZ backend installed (lazrs or laszip)"
-    return message, extent_crs, laz_written
-
-
-def _write_renders(out: CloudLayout, xyz: np.ndarray, rgb: np.ndarray, config: DenseConfig) -> None:
-    """Orthographic top and side views, along the cloud's principal horizontal axis."""
-    d = _principal_horizontal(xyz)
-    z = np.array([0.0, 0.0, 1.0])
-    side = np.cross(z, d)
-    _write_png(
-        out.top_png,
-        render_view(xyz, rgb, (d, np.cross(z, d), z), size_px=config.render_size_px),
-    )
-    _write_png(out.side_png, render_view(xyz, rgb, (d, z, -side), size_px=config.render_size_px))

@@ -238,13 +238,13 @@ def _scope(args: argparse.Namespace) -> Scope:
 
 
 def _setup(args: argparse.Namespace):
-    from bridge_pipeline.definitions import build_definitions
     from bridge_pipeline.orchestration.commands import _instance
+    from bridge_pipeline.orchestration.graph import inspection_definitions
     from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 
     landing = Path(args.landing or default_landing_root()).absolute()
     store = Path(args.store or default_store_root()).absolute()
-    defs = build_definitions(
+    defs = inspection_definitions(
         {"landing": LandingZone(root=str(landing)), "store": StoreResource(root=str(store))}
     )
     return _instance(), defs, landing

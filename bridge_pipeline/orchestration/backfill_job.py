@@ -9,6 +9,7 @@ from dagster import Config, Failure, OpExecutionContext, job, op
 from pydantic import Field
 
 from bridge_pipeline.orchestration.backfill import BackfillPlan, Scope, plan_backfill, run_backfill
+from bridge_pipeline.orchestration.graph import inspection_definitions
 from bridge_pipeline.orchestration.resources import LandingZone, StoreResource
 
 __all__ = ["cycle_backfill"]
@@ -28,10 +29,9 @@ def backfill_inspections(
     landing: LandingZone,
     store: StoreResource,
 ) -> dict:
-    from bridge_pipeline.definitions import build_definitions
-
     scope = Scope.checked(config.start, config.end, config.bridges)
-    defs = build_definitions({"landing": landing, "store": store})
+    # the graph the code location is built from, with this run's resources
+    defs = inspection_definitions({"landing": landing, "store": store})
     plan = plan_backfill(context.instance, defs, landing.path(), scope)
     context.log.info(
         f"{len(plan.steps)} inspection(s) to run, {plan.up_to_date} up to date, "

@@ -103,7 +103,6 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
     StoreBusyError
         Another ``bridge-pipeline`` process holds the same inspection.
     """
-    from bridge_pipeline.definitions import build_definitions
     from bridge_pipeline.orchestration.partitions import register_inspection
     from bridge_pipeline.orchestration.runs import inspection_runs_in_flight, reap_dead_runs
 
@@ -128,11 +127,12 @@ def process_upload(upload_dir: Path, *, store_root: Path | None = None, instance
             "then run this again"
         )
     with LocalArtifactStore(store_root).inspection_lock(key):
-        return _execute(upload, key, store_root, instance, build_definitions)
+        return _execute(upload, key, store_root, instance)
 
 
-def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict:
+def _execute(upload, key, store_root: Path, instance) -> dict:
     from bridge_pipeline.elements.io import no_bridge_reason
+    from bridge_pipeline.orchestration.graph import inspection_definitions
     from bridge_pipeline.orchestration.partitions import (
         UPLOAD_HASH_TAG,
         inspection_tags,
@@ -142,7 +142,7 @@ def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict
     from bridge_pipeline.orchestration.runs import process_tags
 
     upload_dir = upload.path
-    defs = build_definitions(
+    defs = inspection_definitions(
         {
             "landing": LandingZone(root=str(upload_dir.parent.parent)),
             "store": StoreResource(root=str(store_root)),
@@ -172,18 +172,19 @@ def _execute(upload, key, store_root: Path, instance, build_definitions) -> dict
     for e in failures:
         err = e.step_failure_data.error if e.step_failure_data else None
         print(f"  error in {e.step_key}: {step_error_text(err)}")
-    no_bridge = no_bridge_reason(store_root / key.bridge / key.date / "element_labels")
+    lay = InspectionLayout(LocalArtifactStore(store_root), key)
+    no_bridge = no_bridge_reason(lay.elements)
     if no_bridge:
         print(
             f"  {no_bridge}.\n  The inspection has no damage cubes and no condition states; "
             "check that the upload is of a bridge and that the flight looked under the deck, "
-            f"or name the elements in {store_root / key.bridge / 'elements.yaml'}"
+            f"or name the elements in {lay.recipe}"
         )
     return {
         "run_id": result.run_id,
         "success": result.success,
         "inspection": str(key),
-        "folder": str(store_root / key.bridge / key.date),
+        "folder": str(lay.dir),
         "seconds": round(time.perf_counter() - t0, 1),
         "no_bridge": no_bridge,
     }
