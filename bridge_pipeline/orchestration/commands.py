@@ -172,6 +172,8 @@ def _execute(upload, key, store_root: Path, instance) -> dict:
     for e in failures:
         err = e.step_failure_data.error if e.step_failure_data else None
         print(f"  error in {e.step_key}: {step_error_text(err)}")
+    for check in failed_error_checks(result.all_events):
+        print(f"  check {check}; the stages after it did not run")
     lay = InspectionLayout(LocalArtifactStore(store_root), key)
     no_bridge = no_bridge_reason(lay.elements)
     if no_bridge:
@@ -188,6 +190,21 @@ def _execute(upload, key, store_root: Path, instance) -> dict:
         "seconds": round(time.perf_counter() - t0, 1),
         "no_bridge": no_bridge,
     }
+
+
+def failed_error_checks(events) -> list[str]:
+    """``asset.check: description`` of each ERROR-severity asset check that failed."""
+    out = []
+    for e in events:
+        if e.event_type_value != "ASSET_CHECK_EVALUATION":
+            continue
+        ev = e.event_specific_data
+        if ev.passed or getattr(ev.severity, "value", ev.severity) != "ERROR":
+            continue
+        out.append(
+            f"{ev.asset_key.to_user_string()}.{ev.check_name} failed: {ev.description or ''}"
+        )
+    return out
 
 
 def _check_in_landing(upload: Path, anywhere: bool) -> None:

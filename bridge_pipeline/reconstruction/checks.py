@@ -47,6 +47,15 @@ class CheckThresholds:
     (e.g. folded by repetitive structure matched to the wrong place), not a few fixes:
     phone GPS on OpenSfM's lund gave 1 outlier in 29 (3 %); folded synthetic models gave
     14 of 30 and 14 of 60.
+    ``error_gps_track_step_m`` / ``error_gps_track_step_ratio``: a right model's GPS
+    residual wanders along the flight by the receiver's short-term noise; a part of the
+    model displaced from the rest steps it by the displacement. Measured (median of 3 fixes
+    against the 3 before; noise: the median change between consecutive fixes): right
+    models of 11 generated inspections step by 0.8-3.5 m (at most 5.6 x their noise); the
+    real phone-GPS walk of OpenSfM's lund by 10.1 m, 3.3 x its 3.1 m noise; a generated
+    model folded at two places (30 of 30 registered at 0.23 px, cameras 5.7 m from the
+    true ones) by 13.0 m, 9.6 x its 1.35 m noise. A step fails when it is above both
+    limits. The limits rest on one folded model: they catch that kind, not every kind.
     """
 
     error_registered_fraction: float = 0.80
@@ -55,6 +64,8 @@ class CheckThresholds:
     warn_gps_rms_vertical_m: float = 10.0
     warn_gps_outlier_fraction: float = 0.10
     error_gps_outlier_fraction: float = 0.20
+    error_gps_track_step_m: float = 6.0
+    error_gps_track_step_ratio: float = 6.0
     warn_gcp_rms_m: float = 0.10
     warn_tilt_uncertainty_deg: float = 1.0
 
@@ -162,6 +173,37 @@ def _check_gps(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
     return CheckOutcome("gps_residual", not problems, severity, desc, gps_meta)
 
 
+def _check_model_fits_gps(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``model_fits_gps``: whether a part of the model is displaced from the rest, as seen
+    from the photos' own GPS track (metres)."""
+    step, at, noise = result.gps_track_step_m, result.gps_track_step_at, result.gps_track_noise_m
+    limit = max(th.error_gps_track_step_m, th.error_gps_track_step_ratio * (noise or 0.0))
+    meta = {"track_step_m": step, "track_step_at": at, "track_noise_m": noise, "limit_m": limit}
+    if step is None:
+        return CheckOutcome(
+            "model_fits_gps", True, "ERROR", "too few GPS positions to judge the model", meta
+        )
+    text = (
+        f"along the flight the GPS residual shifts by at most {step:.1f} m (median of 3 "
+        f"fixes against the 3 before{f', at {at}' if at else ''}); consecutive fixes differ "
+        f"by {noise or 0.0:.1f} m (median)"
+    )
+    if step > limit:
+        return CheckOutcome(
+            "model_fits_gps",
+            False,
+            "ERROR",
+            f"{text}: the shift is more than {limit:.1f} m "
+            f"({th.error_gps_track_step_ratio:g} x that noise, and at least "
+            f"{th.error_gps_track_step_m:g} m). Part of the model is displaced from the rest: "
+            "it is probably folded (repetitive structure matched to the wrong place), so "
+            "every position in the record would be wrong. Inspect cameras_over_gps.png; "
+            "refly with more overlap or add GCPs (gcps.csv), then run the inspection again.",
+            meta,
+        )
+    return CheckOutcome("model_fits_gps", True, "ERROR", text, meta)
+
+
 def _check_gcp(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
     """``gcp_residual``: ground control points against the model (metres)."""
     gcp_meta = {
@@ -247,7 +289,10 @@ def assess(
     list of CheckOutcome
         ``registered_images`` (ERROR below 80 %, WARN below 95 %), ``georeferenced``
         (ERROR without georeference), ``gps_residual`` (WARN above 5 m horizontal RMS,
-        10 m vertical, or 10 % outliers; ERROR above 20 % outliers), ``gcp_residual``
+        10 m vertical, or 10 % outliers; ERROR above 20 % outliers), ``model_fits_gps``
+        (ERROR when the GPS residual steps along the flight by more than 6 m and 6 x the
+        flight's fix-to-fix noise: a part of the model displaced from the rest),
+        ``gcp_residual``
         (WARN above 0.10 m RMS),
         ``control_geometry`` (WARN when the control lies so nearly on a line that the
         roll about it is uncertain by more than 1 deg).
@@ -257,6 +302,7 @@ def assess(
         _check_registered(result, th),
         _check_georeferenced(result),
         _check_gps(result, th),
+        _check_model_fits_gps(result, th),
         _check_gcp(result, th),
         _check_control_geometry(result, th),
     ]

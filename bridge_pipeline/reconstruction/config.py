@@ -18,7 +18,7 @@ __all__ = [
 
 # Bumped when a change of code changes the sparse model or its georeference (part of the
 # sparse_reconstruction asset's code version, with the default config's hash).
-CODE_VERSION = "sparse-2"
+CODE_VERSION = "sparse-3"  # 3: the GPS track step in georeference.json (model_fits_gps)
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]

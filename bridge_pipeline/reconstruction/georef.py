@@ -37,6 +37,7 @@ __all__ = [
     "fit_control",
     "georeference_reconstruction",
     "gls_refit",
+    "gps_track_step",
     "principal_spread",
     "residual_stats",
     "weighted_similarity",
@@ -173,6 +174,40 @@ def residual_stats(residuals_local: np.ndarray) -> dict[str, float | int | None]
         "median_horizontal_m": float(np.median(h)),
         "max_horizontal_m": float(np.max(h)),
     }
+
+
+GPS_STEP_WINDOW = 3
+
+
+def gps_track_step(
+    residuals_local: np.ndarray, *, window: int = GPS_STEP_WINDOW
+) -> tuple[float | None, int | None, float | None]:
+    """The largest shift of the horizontal GPS residual along the flight, metres, and where.
+
+    ``residuals_local`` (n, 3) are the model-minus-GPS residuals of the inliers in capture
+    order (east, north, up). At each point of the track, the median horizontal residual of
+    the ``window`` fixes after it is compared with that of the ``window`` fixes before it.
+    Consecutive fixes of one flight share most of their error (bias and slow drift), so in a
+    right model the residual wanders by the receiver's short-term noise; a part of the
+    model displaced from the rest (a fold: repetitive structure matched to the wrong place)
+    shows as a step as large as the displacement.
+
+    Returns ``(step_m, index, noise_m)``: ``index`` is the first fix after the step and
+    ``noise_m`` the median horizontal change of the residual between consecutive fixes
+    (the receiver's short-term noise, against which a step is judged); all None with fewer
+    than ``2 * window`` fixes.
+    """
+    r = np.asarray(residuals_local, dtype=float).reshape(-1, 3)[:, :2]
+    if len(r) < 2 * window:
+        return None, None, None
+    best, at = 0.0, window
+    for i in range(window, len(r) - window + 1):
+        shift = np.median(r[i : i + window], axis=0) - np.median(r[i - window : i], axis=0)
+        step = float(np.hypot(shift[0], shift[1]))
+        if step > best:
+            best, at = step, i
+    noise = float(np.median(np.hypot(*np.diff(r, axis=0).T)))
+    return best, at, noise
 
 
 @dataclasses.dataclass(frozen=True)

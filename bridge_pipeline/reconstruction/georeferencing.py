@@ -32,6 +32,7 @@ from bridge_pipeline.reconstruction.georef import (
     ControlFit,
     Georeference,
     georeference_reconstruction,
+    gps_track_step,
     residual_stats,
 )
 from bridge_pipeline.reconstruction.inputs import SparseInputs, capture_order
@@ -133,6 +134,7 @@ def georeference_model(
         has_control=crs is not None,
         levelling=levelling,
         gps_ordered_by=gps_ordered_by,
+        gps_order=gps_order,
     )
     if fit.local_from_sfm is not None:
         rec.transform(fit.local_from_sfm.to_pycolmap())
@@ -192,12 +194,13 @@ def _georeference(
     has_control: bool,
     levelling: LevellingResult | None = None,
     gps_ordered_by: str = "file name",
+    gps_order: Mapping[str, int] | None = None,
 ) -> Georeference:
     """What ``georeference.json`` holds: CRS, origin, similarity and residual reports,
     or why the model is not georeferenced."""
     if not has_control or crs is None or origin is None:
         return Georeference(georeferenced=False, message=NOT_GEOREFERENCED)
-    gps_rep = _gps_report(fit_names, fit, gps_ordered_by) if fit_names else None
+    gps_rep = _gps_report(fit_names, fit, gps_ordered_by, gps_order) if fit_names else None
     gcp_rep = _gcp_report(tri, used, fit) if tri else None
     crs_fields = {
         "epsg": crs.epsg,
@@ -274,11 +277,26 @@ def _gcp_report(
     }
 
 
-def _gps_report(names: Sequence[str], fit: ControlFit, ordered_by: str) -> dict[str, Any]:
-    """Residual statistics of the GPS inliers (local frame, metres) and one row per image
-    of the fit (inlier, residual east/north/up)."""
+def _gps_report(
+    names: Sequence[str],
+    fit: ControlFit,
+    ordered_by: str,
+    order: Mapping[str, int] | None = None,
+) -> dict[str, Any]:
+    """Residual statistics of the GPS inliers (local frame, metres), the largest step of
+    the residual along the flight (:func:`~.georef.gps_track_step`, in capture ``order``,
+    else by name) and one row per image of the fit (inlier, residual east/north/up)."""
     ok = fit.local_from_sfm is not None
     stats = residual_stats(fit.gps_residuals_local[fit.gps_inliers] if ok else np.zeros((0, 3)))
+    step_m, step_image, noise_m = None, None, None
+    if ok:
+        rank = order or {n: k for k, n in enumerate(sorted(names))}
+        track = sorted(
+            (k for k in range(len(names)) if fit.gps_inliers[k]),
+            key=lambda k: (rank.get(names[k], len(rank)), names[k]),
+        )
+        step_m, at, noise_m = gps_track_step(fit.gps_residuals_local[track])
+        step_image = names[track[at]] if at is not None else None
     per = []
     for k, name in enumerate(names):
         r = fit.gps_residuals_local[k]
@@ -295,6 +313,9 @@ def _gps_report(names: Sequence[str], fit: ControlFit, ordered_by: str) -> dict[
         **stats,
         "n_registered_with_gps": len(names),
         "n_outliers": int(len(names) - fit.gps_inliers.sum()) if ok else 0,
+        "track_step_m": step_m,
+        "track_step_at": step_image,
+        "track_noise_m": noise_m,
         "error_model": fit.gps_error_model,
         "ordered_by": ordered_by if fit.gps_covariance is not None else None,
         "per_image": per,

@@ -39,7 +39,11 @@ class SparseResult:
     Counts are images; errors and residuals are in pixels (``_px``) or metres (``_m``).
     GPS residual figures are over the GPS inliers; ``None`` where not applicable.
     ``files`` holds paths relative to the stage folder (the folder may be renamed after
-    the run, so absolute paths would go stale).
+    the run, so absolute paths would go stale). ``gps_track_step_m`` is the largest shift
+    of the horizontal GPS residual along the flight (median of 3 fixes after against 3
+    before, metres), ``gps_track_step_at`` the first image after it and
+    ``gps_track_noise_m`` the median change of the residual between consecutive fixes
+    (:func:`~bridge_pipeline.reconstruction.georef.gps_track_step`).
     """
 
     n_images: int
@@ -75,6 +79,9 @@ class SparseResult:
     config_hash: str
     files: dict[str, str]
     levelling: dict[str, Any] | None = None
+    gps_track_step_m: float | None = None
+    gps_track_step_at: str | None = None
+    gps_track_noise_m: float | None = None
 
     @property
     def registered_fraction(self) -> float:

@@ -110,6 +110,9 @@ def sparse_result(
         config_hash=config.hash,
         files=_files(out, log_path),
         levelling=georef.levelling,
+        gps_track_step_m=gps_rep.get("track_step_m"),
+        gps_track_step_at=gps_rep.get("track_step_at"),
+        gps_track_noise_m=gps_rep.get("track_noise_m"),
     )
 
 

@@ -117,3 +117,54 @@ def test_process_prints_the_underlying_error_and_what_to_do(
     out = capsys.readouterr().out
     assert "Error occurred while executing" not in out
     assert "MemoryError: cannot allocate 1.9 GB" in out and "ran out of memory" in out
+
+
+def test_a_blocking_check_that_failed_is_said_with_its_reason():
+    """`process` names the ERROR check that stopped the stages after it (a folded model
+    stops everything after sparse_reconstruction) and says why."""
+    from dagster import (
+        AssetCheckResult,
+        AssetCheckSeverity,
+        AssetCheckSpec,
+        AssetSelection,
+        Definitions,
+        MaterializeResult,
+        asset,
+        define_asset_job,
+    )
+
+    from bridge_pipeline.orchestration.commands import failed_error_checks
+
+    @asset(check_specs=[AssetCheckSpec("fits", asset="model", blocking=True)])
+    def model():
+        return MaterializeResult(
+            check_results=[
+                AssetCheckResult(
+                    check_name="fits",
+                    passed=False,
+                    severity=AssetCheckSeverity.ERROR,
+                    description="part of the model is displaced",
+                )
+            ]
+        )
+
+    @asset(check_specs=[AssetCheckSpec("minor", asset="other")])
+    def other():
+        return MaterializeResult(
+            check_results=[
+                AssetCheckResult(check_name="minor", passed=False, severity=AssetCheckSeverity.WARN)
+            ]
+        )
+
+    @asset(deps=[model])
+    def record():
+        return None
+
+    defs = Definitions(
+        assets=[model, other, record], jobs=[define_asset_job("j", AssetSelection.all())]
+    )
+    result = defs.resolve_job_def("j").execute_in_process(raise_on_error=False)
+    assert not result.success  # the blocked stage is not run
+    assert failed_error_checks(result.all_events) == [
+        "model.fits failed: part of the model is displaced"
+    ]

@@ -17,6 +17,7 @@ def test_good_flight_passes_everything():
         "registered_images",
         "georeferenced",
         "gps_residual",
+        "model_fits_gps",
         "gcp_residual",
         "control_geometry",
     }
@@ -114,3 +115,28 @@ def test_result_round_trips_through_json():
     back = SparseResult.from_dict(r.to_dict())
     assert back == r
     assert back.registered_fraction == 1.0 and back.n_models == 2
+
+
+@pytest.mark.parametrize(
+    "step, noise, passed",
+    [
+        (None, None, True),
+        (3.5, 0.6, True),  # a right model's under-deck wander
+        (6.0, 0.5, True),
+        (6.1, 0.5, False),  # 6 m and 12 x its noise
+        (13.0, 1.35, False),  # the folded model the limits were set on
+        (10.1, 3.1, True),  # a real phone GPS track of a right model: noisy, not folded
+        (19.0, 3.1, False),
+    ],
+)
+def test_a_model_displaced_along_its_own_gps_track_is_a_blocking_error(step, noise, passed):
+    c = by_name(
+        make_result(
+            gps_track_step_m=step, gps_track_noise_m=noise, gps_track_step_at="DJI_0009.JPG"
+        )
+    )["model_fits_gps"]
+    assert c.passed is passed and c.severity == "ERROR"
+    assert c.metadata["track_step_m"] == step
+    if not passed:
+        assert "folded" in c.description and "DJI_0009.JPG" in c.description
+        assert "GCPs" in c.description  # what to do about it

@@ -125,3 +125,30 @@ def test_georeference_json_round_trip():
     assert 46.8 < lonlat[0, 1] < 46.9 and -97 < lonlat[0, 0] < -96.7
     with pytest.raises(ValueError, match="not georeferenced"):
         Georeference(georeferenced=False, message="no GPS").to_crs(np.zeros((1, 3)))
+
+
+def _track(rng, n=40, white=0.3, drift=0.12, multipath=1.2):
+    """GPS residuals of a right model along a flight: shared bias, random-walk drift,
+    per-fix noise, extra multipath on every third fix (under the deck)."""
+    walk = np.cumsum(rng.normal(0, drift, (n, 3)), axis=0)
+    noise = rng.normal(0, white, (n, 3))
+    noise[::3] += rng.normal(0, multipath, (len(noise[::3]), 3))
+    return rng.normal(0, 1.2, 3) + walk + noise
+
+
+def test_the_gps_track_of_a_right_model_steps_little_and_a_fold_steps_by_its_displacement():
+    from bridge_pipeline.reconstruction.georef import gps_track_step
+
+    rng = np.random.default_rng(3)
+    right = [gps_track_step(_track(rng)) for _ in range(200)]
+    assert max(r[0] for r in right) < 6.0  # the check's absolute limit
+    assert max(r[0] / r[2] for r in right) < 6.0  # and its limit relative to the noise
+    folded = _track(rng)
+    folded[17:29] += [7.0, 5.0, 0.0]  # these photos' cameras sit 8.6 m from the rest
+    step, at, noise = gps_track_step(folded)
+    assert 6.0 < step < 11.0 and at in (17, 29) and step > 6 * noise
+    # one bad fix is an outlier, not a fold: the medians ignore it
+    glitch = _track(rng)
+    glitch[20] += [15.0, 0.0, 0.0]
+    assert gps_track_step(glitch)[0] < 6.0
+    assert gps_track_step(np.zeros((5, 3))) == (None, None, None)

@@ -56,6 +56,14 @@ _CHECKS = {
         "outliers); a failure means the georeference, and so every defect position in the "
         "record, may be off by metres or the model may be wrong.",
     ),
+    "model_fits_gps": (
+        True,
+        "Whether part of the model is displaced from the rest, read from the photos' own GPS "
+        "track: the GPS residual shifting along the flight by more than 6 m and 6 times the "
+        "GPS's own fix-to-fix noise means a folded model (repetitive structure matched to "
+        "the wrong place); the later stages do not run, since every position in the record "
+        "would be wrong.",
+    ),
     "gcp_residual": (
         False,
         "Residuals at the ground control points (warning above 0.10 m RMS or when GCPs could "
