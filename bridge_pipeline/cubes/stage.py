@@ -28,10 +28,12 @@ __all__ = ["CubesRun", "run_damage_cubes"]
 
 @dataclasses.dataclass(frozen=True)
 class CubesRun:
-    """The record built, and the mapped defects it was built from (for the checks)."""
+    """The record built, and the mapped defects and elements it was built from (for the
+    checks)."""
 
     result: CubesResult
     defects3d: pd.DataFrame
+    elements: pd.DataFrame | None = None
 
 
 def run_damage_cubes(
@@ -53,16 +55,17 @@ def run_damage_cubes(
     """
     defects = read_defects3d(lay.mapping)
     labelled = lay.has(ElementsLayout)
+    elements = ELEMENTS.read(lay.elements.table) if labelled else None
     result = build_damage_cubes(
         defects,
         bridge_id=lay.key.bridge,
         inspection_date=lay.key.date,
         georeference=read_georeference(lay.sparse),
-        elements=ELEMENTS.read(lay.elements.table) if labelled else None,
+        elements=elements,
         previous=read_damage_cubes(previous.cubes) if previous else None,
         config=config,
         image_suffix=photo_files_by_name(lay.images),
         no_bridge=no_bridge_reason(lay.elements) if labelled else None,
     )
     write_cubes(result, out)
-    return CubesRun(result=result, defects3d=defects)
+    return CubesRun(result=result, defects3d=defects, elements=elements)

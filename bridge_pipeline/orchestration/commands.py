@@ -173,7 +173,7 @@ def _execute(upload, key, store_root: Path, instance) -> dict:
         err = e.step_failure_data.error if e.step_failure_data else None
         print(f"  error in {e.step_key}: {step_error_text(err)}")
     for check in failed_error_checks(result.all_events):
-        print(f"  check {check}; the stages after it did not run")
+        print(f"  check {check}")
     lay = InspectionLayout(LocalArtifactStore(store_root), key)
     no_bridge = no_bridge_reason(lay.elements)
     if no_bridge:
@@ -193,7 +193,8 @@ def _execute(upload, key, store_root: Path, instance) -> dict:
 
 
 def failed_error_checks(events) -> list[str]:
-    """``asset.check: description`` of each ERROR-severity asset check that failed."""
+    """``asset.check failed: description`` of each ERROR-severity asset check that failed,
+    with what followed: a blocking check stops the stages after it."""
     out = []
     for e in events:
         if e.event_type_value != "ASSET_CHECK_EVALUATION":
@@ -201,9 +202,10 @@ def failed_error_checks(events) -> list[str]:
         ev = e.event_specific_data
         if ev.passed or getattr(ev.severity, "value", ev.severity) != "ERROR":
             continue
-        out.append(
-            f"{ev.asset_key.to_user_string()}.{ev.check_name} failed: {ev.description or ''}"
-        )
+        text = f"{ev.asset_key.to_user_string()}.{ev.check_name} failed: {ev.description or ''}"
+        if ev.blocking:
+            text += "; the stages after it did not run"
+        out.append(text)
     return out
 
 

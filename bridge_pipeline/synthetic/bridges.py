@@ -318,6 +318,7 @@ def build_scene(
     spans: int | None = None,
     azimuth_deg: float | None = None,
     bridge_name: str | None = None,
+    with_bridge: bool = True,
 ) -> Scene:
     """Draw a bridge of ``family`` and its surroundings.
 
@@ -330,6 +331,9 @@ def build_scene(
         Number of spans (1-4); the family's default otherwise (2 girder, 3 slab).
     azimuth_deg : float, optional
         Azimuth of the bridge axis, degrees clockwise from grid north; random otherwise.
+    with_bridge : bool
+        False: the same site (banks, creek, embankments, roads, trees) with no structure
+        on it; every draw is the same as with the bridge.
     """
     if spans is not None and not 1 <= spans <= 4:
         raise ValueError(f"spans must be 1-4, got {spans}")
@@ -354,10 +358,14 @@ def build_scene(
 
     layout = _layout(d, p, creek, wl, girder_ys, column_ys)
     names = {"girder": "multi-girder", "box_girder": "box-girder", "slab": "slab"}
+    default_name = f"Synthetic {names[family]} bridge, {d.n_sp} spans"
+    if not with_bridge:
+        b.elements = [e for e in b.elements if not e.is_bridge]
+        default_name = "Synthetic creek crossing with no bridge"
     return _assemble_scene(
         b,
         family=family,
-        bridge_name=bridge_name or f"Synthetic {names[family]} bridge, {d.n_sp} spans",
+        bridge_name=bridge_name or default_name,
         params=p,
         azimuth_deg=az,
         layout=layout,

@@ -53,6 +53,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="LAT,LON,H",
         help="geodetic origin: latitude, longitude (deg), ellipsoidal height (m)",
     )
+    p.add_argument(
+        "--no-bridge",
+        action="store_true",
+        help="the same site with no structure on it, flown as a mapping survey (no defects)",
+    )
     p.add_argument("--workers", type=int, default=None, help="render processes (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -88,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         camera=args.camera,
         k1=args.k1,
         origin=origin,
+        bridge=not args.no_bridge,
         **({} if args.standoff is None else {"standoff_m": args.standoff}),
         **({} if args.cracks is None else {"cracks": args.cracks}),
     )

@@ -42,7 +42,7 @@ import numpy as np
 from bridge_pipeline.synthetic.bridges import Scene
 from bridge_pipeline.synthetic.camera import CameraIntrinsics, look_at_cam_from_world
 
-__all__ = ["FlightOptions", "GimbalNoise", "GpsNoise", "Shot", "plan_flight"]
+__all__ = ["FlightOptions", "GimbalNoise", "GpsNoise", "Shot", "plan_flight", "plan_survey"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -239,6 +239,65 @@ def plan_flight(
         lay, intr, options, rng, counts, walls=walls, max_upward_pitch_deg=max_upward_pitch_deg
     )
     plan = _plan_passes(geo, counts, date_index, rng)
+    return _fly(scene, geo, plan, options, rng)
+
+
+SURVEY_HEIGHT_M = 22.0  # above the banks
+SURVEY_PITCH_DEG = -75.0  # oblique, looking forward along each line
+
+
+def plan_survey(
+    scene: Scene,
+    intr: CameraIntrinsics,
+    options: FlightOptions,
+    rng: np.random.Generator,
+    *,
+    date_index: int = 0,
+) -> list[Shot]:
+    """A mapping flight over the site: two or three lines along the valley (the bridge
+    frame's x axis) at ``SURVEY_HEIGHT_M`` above the banks, camera pitched
+    ``SURVEY_PITCH_DEG`` along the line, forward overlap ``options.overlap``, the lines
+    flown back and forth. For a site with no structure on it (``bridge=False`` in the
+    generator), where there is nothing to fly under."""
+    n = options.n_images
+    lines = 2 if n < 24 else 3
+    fwd_footprint = SURVEY_HEIGHT_M * intr.height_px / intr.focal_px  # along the line
+    side_footprint = SURVEY_HEIGHT_M * intr.width_px / intr.focal_px
+    spacing = (1.0 - options.overlap) * fwd_footprint
+    dz = float(rng.uniform(-1.0, 1.0))  # this date's height
+    phase = float(rng.uniform(-0.5, 0.5)) * spacing
+    per_line = [n // lines + (1 if k < n % lines else 0) for k in range(lines)]
+    plan: list[_Planned] = []
+    for k, m in enumerate(per_line):
+        y = (k - (lines - 1) / 2) * 0.4 * side_footprint
+        sgn = 1.0 if (k + date_index) % 2 == 0 else -1.0
+        xs = (np.arange(m) - (m - 1) / 2) * spacing * sgn + phase
+        look = np.array([sgn * math.cos(math.radians(SURVEY_PITCH_DEG)), 0.0, 0.0])
+        look[2] = math.sin(math.radians(SURVEY_PITCH_DEG))
+        for x in xs:
+            plan.append((f"survey-{k + 1}", np.array([x, y, SURVEY_HEIGHT_M + dz]), look, None))
+    lay = scene.layout
+    geo = _FlightGeometry(
+        x0=lay["x0_m"],
+        x1=lay["x0_m"],  # no deck: no photo is under one
+        hw=0.0,
+        z_top=0.0,
+        z_sof=0.0,
+        x_lo=float(min(p[1][0] for p in plan)),
+        x_hi=float(max(p[1][0] for p in plan)),
+        standoff=SURVEY_HEIGHT_M,
+        phase=phase,
+        dz=dz,
+        z_low=SURVEY_HEIGHT_M,
+        z_high=SURVEY_HEIGHT_M,
+        y_under=0.0,
+        z_under=0.0,
+        sa=0.0,
+        sb=0.0,
+        g=1.0,
+        walls=False,
+        max_upward_pitch_deg=0.0,
+    )
     return _fly(scene, geo, plan, options, rng)
 
 

@@ -61,7 +61,14 @@ from bridge_pipeline.synthetic.defects import (
     make_distractors,
 )
 from bridge_pipeline.synthetic.exif import build_exif, build_xmp
-from bridge_pipeline.synthetic.flight import FlightOptions, GimbalNoise, GpsNoise, Shot, plan_flight
+from bridge_pipeline.synthetic.flight import (
+    FlightOptions,
+    GimbalNoise,
+    GpsNoise,
+    Shot,
+    plan_flight,
+    plan_survey,
+)
 from bridge_pipeline.synthetic.geo import (
     DEFAULT_ORIGIN,
     GeodeticOrigin,
@@ -153,6 +160,10 @@ class SynthConfig:
         Density of the labelled surface point sample on bridge elements.
     start_hour_local : float or None
         Local (standard) time of the first photo, hours; drawn per date if None.
+    bridge : bool
+        False: the same site with no structure on it, flown as a mapping survey
+        (:func:`~bridge_pipeline.synthetic.flight.plan_survey`) and with no defects: a
+        flight that must give "no bridge found", not a record.
     """
 
     bridge_id: str
@@ -179,6 +190,7 @@ class SynthConfig:
     gimbal: GimbalNoise = dataclasses.field(default_factory=GimbalNoise)
     point_density_per_m2: float = 100.0
     start_hour_local: float | None = None
+    bridge: bool = True
 
     def __post_init__(self) -> None:
         validate_bridge_id(self.bridge_id)
@@ -221,6 +233,8 @@ class SynthConfig:
     def upload_hash(self, date_index: int) -> str:
         """Hash of everything that determines date ``date_index``'s upload."""
         d = self.to_dict()
+        if d["bridge"]:  # uploads of bridges made before the option keep their hash
+            del d["bridge"]
         d["dates"] = list(self.dates[: date_index + 1])
         d["date_index"] = date_index
         d["generator_version"] = GENERATOR_VERSION
@@ -266,10 +280,19 @@ def _build_scene(config: SynthConfig) -> Scene:
         spans=config.spans,
         azimuth_deg=config.azimuth_deg,
         bridge_name=config.bridge_name,
+        with_bridge=config.bridge,
     )
 
 
 def _plan(config: SynthConfig, scene: Scene, date_index: int) -> list[Shot]:
+    if not config.bridge:
+        return plan_survey(
+            scene,
+            config.intrinsics(),
+            config.flight_options,
+            _rng(config.seed, 101, date_index),
+            date_index=date_index,
+        )
     return plan_flight(
         scene,
         config.intrinsics(),
@@ -519,10 +542,11 @@ def _build_shared(
         scene,
         _ss(seed, 5),
         max(todo) + 1,
-        cracks=config.cracks,
-        pattern_areas=config.pattern_areas,
-        spalls=config.spalls,
-        new_cracks_per_date=config.new_cracks_per_date,
+        # a site with no bridge has no concrete to damage
+        cracks=config.cracks if config.bridge else 0,
+        pattern_areas=config.pattern_areas if config.bridge else 0,
+        spalls=config.spalls if config.bridge else 0,
+        new_cracks_per_date=config.new_cracks_per_date if config.bridge else 0,
     )
     shared = (scene, bank, atlas, distractors, intr, config.sensor)
     shared_path = _dump(shared, scratch / "shared.pkl") if pool else "shared"

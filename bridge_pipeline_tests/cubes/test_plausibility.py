@@ -39,3 +39,29 @@ def test_defects_on_no_element_and_joint_wide_cracks_are_flagged():
 def test_an_empty_record_is_not_implausible():
     found = check_record(_cubes([]), None)
     assert all(f.passed for f in found)
+
+
+def _elements(rows):
+    return pd.DataFrame(rows, columns=["element_id", "quantity_metric", "metric_unit"])
+
+
+def test_more_separate_defects_than_an_element_can_hold_are_flagged():
+    elements = _elements([("D1", 50.0, "m2"), ("G1", 10.0, "m"), ("C1", 1, "each")])
+    # 40 cracks on a 50 m2 deck (0.8 per m2) and 12 on a 10 m girder: plausible
+    rows = [(f"M{i:04d}", "crack", "D1", 0.4) for i in range(40)]
+    rows += [(f"N{i:04d}", "crack", "G1", 0.4) for i in range(12)]
+    rows += [(f"P{i:04d}", "crack", "C1", 0.4) for i in range(9)]  # a column: not judged
+    found = {f.name: f for f in check_record(_cubes(rows), None, elements)}
+    assert found["defect_density_plausible"].passed
+    # 300 on the deck (6 per m2) and 25 on the girder: texture read as cracks
+    rows += [(f"Q{i:04d}", "crack", "D1", 0.4) for i in range(260)]
+    rows += [(f"R{i:04d}", "crack", "G1", 0.4) for i in range(13)]
+    found = {f.name: f for f in check_record(_cubes(rows), None, elements)}
+    d = found["defect_density_plausible"]
+    assert not d.passed
+    assert [e["element_id"] for e in d.metadata["elements_over"]] == ["D1", "G1"]
+    assert "D1: 300 on 50.0 m2" in d.description and "G1: 25 on 10.0 m" in d.description
+    # no element table (element_labels not run): nothing to judge here
+    assert {f.name: f for f in check_record(_cubes(rows), None, None)}[
+        "defect_density_plausible"
+    ].passed

@@ -256,8 +256,15 @@ def test_las_reads_back_in_the_crs(tiny):
     assert cloud.density_pts_per_m2 > 100
     assert (tiny["cloud"] / "top.png").stat().st_size > 1000
     assert (tiny["cloud"] / "side.png").stat().st_size > 1000
-    if not laspy.LazBackend.detect_available():
-        assert not cloud.laz_written and "LAZ" in cloud.message
+    # the LAZ backend is a dependency: the compressed copy is written and reads back the same
+    assert laspy.LazBackend.detect_available()
+    assert cloud.laz_written and "LAZ" not in cloud.message
+    laz = laspy.read(tiny["cloud"] / "cloud.laz")
+    assert laz.header.are_points_compressed and laz.header.parse_crs().to_epsg() == scene.EPSG
+    np.testing.assert_array_equal(np.asarray(laz.X), np.asarray(las.X))
+    assert (tiny["cloud"] / "cloud.laz").stat().st_size < (
+        tiny["cloud"] / "cloud.las"
+    ).stat().st_size
 
 
 # --------------------------------------------------------------------------- bad input

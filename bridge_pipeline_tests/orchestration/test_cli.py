@@ -148,11 +148,22 @@ def test_a_blocking_check_that_failed_is_said_with_its_reason():
             ]
         )
 
-    @asset(check_specs=[AssetCheckSpec("minor", asset="other")])
+    @asset(
+        check_specs=[AssetCheckSpec("minor", asset="other"), AssetCheckSpec("said", asset="other")]
+    )
     def other():
         return MaterializeResult(
             check_results=[
-                AssetCheckResult(check_name="minor", passed=False, severity=AssetCheckSeverity.WARN)
+                AssetCheckResult(
+                    check_name="minor", passed=False, severity=AssetCheckSeverity.WARN
+                ),
+                # an ERROR that blocks nothing (element_labels.bridge_found): said, no more
+                AssetCheckResult(
+                    check_name="said",
+                    passed=False,
+                    severity=AssetCheckSeverity.ERROR,
+                    description="no bridge found",
+                ),
             ]
         )
 
@@ -165,6 +176,7 @@ def test_a_blocking_check_that_failed_is_said_with_its_reason():
     )
     result = defs.resolve_job_def("j").execute_in_process(raise_on_error=False)
     assert not result.success  # the blocked stage is not run
-    assert failed_error_checks(result.all_events) == [
-        "model.fits failed: part of the model is displaced"
+    assert sorted(failed_error_checks(result.all_events)) == [
+        "model.fits failed: part of the model is displaced; the stages after it did not run",
+        "other.said failed: no bridge found",
     ]

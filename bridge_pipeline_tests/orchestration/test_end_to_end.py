@@ -110,3 +110,36 @@ def test_the_record_end_to_end_same_upload_same_record(flight, instance, tmp_pat
     pairs = int(later.cubes["previous_defect_key"].notna().sum())
     right = round(t["tracked"] * t["found_both"]) if t["found_both"] else 0
     assert right + t["mistracked"] + t["false_pairs"] <= pairs
+
+
+@pytest.mark.slow
+def test_a_flight_with_no_bridge_in_it_files_no_record_and_says_why(instance, tmp_path, capsys):
+    """A survey over a creek crossing with no structure on it (generated): every stage
+    runs, the element stage says "no bridge found", and the inspection has no cubes and no
+    condition states; the CLI and the report say why."""
+    config = SynthConfig(
+        bridge_id="T-NOBRIDGE",
+        dates=("2024-05-02",),
+        seed=11,
+        n_images=12,
+        width_px=800,
+        height_px=600,
+        bridge=False,
+    )
+    (upload,) = generate(config, tmp_path / "landing", workers=2)
+    assert len(load_truth(upload).defects) == 0
+    summary = process_upload(upload, store_root=tmp_path / "store", instance=instance)
+    out = capsys.readouterr().out
+    assert summary["success"], summary
+    assert summary["no_bridge"].startswith("no bridge found in the point cloud")
+    assert "element_labels.bridge_found failed: no bridge found" in out
+    assert "The inspection has no damage cubes and no condition states" in out
+    key = InspectionKey("T-NOBRIDGE", "2024-05-02")
+    lay = InspectionLayout(LocalArtifactStore(tmp_path / "store"), key)
+    assert len(C.DAMAGE_CUBES.read(lay.cubes.table)) == 0
+    conditions = C.ELEMENT_CONDITIONS.read(lay.cubes.conditions)
+    assert len(conditions) == 0
+    assert len(C.ELEMENTS.read(lay.elements.table)) == 0
+    cubes_json = json.loads(lay.cubes.summary.read_text())
+    assert cubes_json["no_bridge"] == summary["no_bridge"]
+    assert summary["no_bridge"] in lay.report.index.read_text(encoding="utf-8")

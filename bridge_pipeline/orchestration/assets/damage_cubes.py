@@ -67,6 +67,15 @@ class DamageCubesConfig(Config):
             "the photos' resolution across them; a failure means widths, and the condition "
             "states set from them, are not those of cracks and need review.",
         ),
+        AssetCheckSpec(
+            "defect_density_plausible",
+            asset=CubesLayout.stage,
+            blocking=False,
+            description="No element carries more than 2 separate defects per m2 of its area "
+            "(or per m of a girder's length); a failure means the detector is probably "
+            "reading texture, formwork marks or stains as cracks on that element, and its "
+            "condition states need review.",
+        ),
     ],
     description="One damage cube per defect (report Table 5.1 fields, AASHTO element, defect "
     "and condition state, id kept across inspections, growth) and the element condition "
@@ -95,7 +104,7 @@ def damage_cubes(
             description=f.description,
             metadata=f.metadata,
         )
-        for f in check_record(c, defects)
+        for f in check_record(c, defects, run.elements)
     ]
     return MaterializeResult(
         check_results=checks,
