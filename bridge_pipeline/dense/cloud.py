@@ -20,7 +20,9 @@ Outputs in ``out_dir``::
                       georeference.origin_crs_m), normals, colours (binary PLY)
     cloud.las         LAS 1.4, point format 7 (RGB), CRS coordinates (scale 1 mm, offset
                       near the local origin), the CRS as a WKT VLR (global-encoding WKT bit
-                      set), normals as extra bytes NormalX/Y/Z; only when georeferenced
+                      set), normals as extra bytes NormalX/Y/Z; every fused point, the
+                      ones the filters set aside classified (FILTER_CLASSES: noise 7,
+                      ground 2), nothing deleted; only when georeferenced
     cloud.laz         the same, compressed; only when laspy has a LAZ backend
     cloud.json        the CloudResult (counts, density, extent, filters)
     top.png, side.png orthographic renders of the coloured points
@@ -46,10 +48,12 @@ from bridge_pipeline.core.layout import CloudLayout
 from bridge_pipeline.dense.config import DenseConfig
 
 __all__ = [
+    "FILTER_CLASSES",
     "MIN_CLEAN_POINTS",
     "CloudResult",
     "FilterStep",
     "filter_cloud",
+    "point_classes",
     "principal_horizontal",
     "read_cloud_result",
     "read_ply",
@@ -186,8 +190,9 @@ def filter_cloud(
     *,
     camera_centres: np.ndarray | None = None,
     z_up_metres: bool = True,
-) -> tuple[np.ndarray, list[FilterStep]]:
-    """Indices of the points kept and the filter steps (see the module docstring).
+) -> tuple[np.ndarray, list[FilterStep], np.ndarray]:
+    """Indices of the points kept, the filter steps (see the module docstring) and which
+    step set each point aside.
 
     Parameters
     ----------
@@ -205,12 +210,17 @@ def filter_cloud(
     keep : ndarray of int
         Indices into ``xyz``.
     steps : list of FilterStep
+    removed_by : ndarray of int8, shape (n,)
+        For each point, the index in ``steps`` of the filter that set it aside; -1 for a
+        point kept.
     """
     keep = np.arange(len(xyz))
     steps: list[FilterStep] = []
+    removed_by = np.full(len(xyz), -1, dtype=np.int8)
 
     def record(name: str, params: dict[str, Any], new_keep: np.ndarray) -> None:
         nonlocal keep
+        removed_by[keep[~np.isin(keep, new_keep)]] = len(steps)
         steps.append(FilterStep(name, params, int(len(keep) - len(new_keep)), len(new_keep)))
         keep = new_keep
 
@@ -274,7 +284,31 @@ def filter_cloud(
                     {"found": True, "plane_abcd": [a / norm, b / norm, c / norm, d / norm]}
                 )
         record("ground", params, new_keep)
-    return keep, steps
+    return keep, steps, removed_by
+
+
+# ASPRS (LAS 1.4) class of a fused point in cloud.las, by the filter that set it aside:
+# isolated and statistical outliers are noise (7, low point), the ground plane is ground
+# (2), points beyond the distance limit and the points kept are unclassified (1; the
+# element stage classifies the structure in labelled.las).
+LAS_UNCLASSIFIED, LAS_GROUND, LAS_NOISE = 1, 2, 7
+FILTER_CLASSES = {
+    "density": LAS_NOISE,
+    "statistical": LAS_NOISE,
+    "ground": LAS_GROUND,
+    "distance": LAS_UNCLASSIFIED,
+}
+
+
+def point_classes(
+    steps: list[FilterStep] | tuple[FilterStep, ...], removed_by: np.ndarray
+) -> np.ndarray:
+    """The ASPRS class (uint8) of every fused point (:data:`FILTER_CLASSES`)."""
+    by_step = np.array(
+        [FILTER_CLASSES.get(s.name, LAS_UNCLASSIFIED) for s in steps] + [LAS_UNCLASSIFIED],
+        dtype=np.uint8,
+    )
+    return by_step[np.where(removed_by < 0, len(steps), removed_by)]
 
 
 def render_view(
@@ -359,8 +393,10 @@ def write_las(
     *,
     offset_m: np.ndarray,
     laz: bool = False,
+    classification: np.ndarray | None = None,
 ) -> None:
-    """LAS 1.4 point format 7 with the CRS as WKT, 1 mm scale, normals as extra bytes."""
+    """LAS 1.4 point format 7 with the CRS as WKT, 1 mm scale, normals as extra bytes and
+    ``classification`` (ASPRS classes, default 1, unclassified)."""
     import pyproj
 
     header = laspy.LasHeader(point_format=7, version="1.4")
@@ -375,5 +411,10 @@ def write_las(
     rgb16 = rgb.astype(np.uint16) * 257
     las.red, las.green, las.blue = rgb16[:, 0], rgb16[:, 1], rgb16[:, 2]
     las.NormalX, las.NormalY, las.NormalZ = normals[:, 0], normals[:, 1], normals[:, 2]
+    las.classification = (
+        np.full(len(xyz_crs), LAS_UNCLASSIFIED, np.uint8)
+        if classification is None
+        else np.asarray(classification, np.uint8)
+    )
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:
         las.write(fh, do_compress=laz)

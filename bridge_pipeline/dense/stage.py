@@ -59,6 +59,7 @@ from bridge_pipeline.dense.cloud import (
     MIN_CLEAN_POINTS,
     CloudResult,
     filter_cloud,
+    point_classes,
     principal_horizontal,
     read_ply,
     render_view,
@@ -377,7 +378,9 @@ def clean_cloud(
     out.dir.mkdir(parents=True, exist_ok=True)
     xyz, normals, rgb = read_ply(dense.fused)
     centres = np.array(list(model.camera_centres_local().values()))
-    keep, steps = filter_cloud(xyz, config, camera_centres=centres, z_up_metres=geo.georeferenced)
+    keep, steps, removed_by = filter_cloud(
+        xyz, config, camera_centres=centres, z_up_metres=geo.georeferenced
+    )
     for s in steps:
         log.info("filter %s removed %d points (%d left)", s.name, s.removed, s.remaining)
     if len(keep) < MIN_CLEAN_POINTS:
@@ -386,6 +389,8 @@ def clean_cloud(
             f"({', '.join(f'{s.name}: -{s.removed}' for s in steps)}); the dense cloud is "
             "mostly noise or the thresholds are too strict for this flight"
         )
+    # the deliverable keeps every fused point, classified; the later stages read the kept
+    fused = (xyz, rgb, normals, point_classes(steps, removed_by))
     xyz, normals, rgb = xyz[keep], normals[keep], rgb[keep]
     write_ply(out.local_ply, xyz, normals, rgb)
     files = {
@@ -394,7 +399,7 @@ def clean_cloud(
         "side": _rel(out, out.side_png),
     }
     lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-    message, extent_crs, laz_written = _write_crs_files(out, files, geo, xyz, lo, hi, rgb, normals)
+    message, extent_crs, laz_written = _write_crs_files(out, files, geo, lo, hi, fused)
     _write_renders(out, xyz, rgb, config)
     result = CloudResult(
         config_name=config.name,
@@ -424,23 +429,24 @@ def _write_crs_files(
     out: CloudLayout,
     files: dict[str, str],
     geo: Georeference,
-    xyz: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
-    rgb: np.ndarray,
-    normals: np.ndarray,
+    fused: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[str, dict[str, list[float]] | None, bool]:
-    """The LAS (and LAZ, with a backend) in the CRS when the model is georeferenced;
-    ``files`` gets them. Returns the message (why a file is missing), the CRS extent of
-    the local box ``lo``-``hi`` (metres) and whether the LAZ was written."""
+    """The LAS (and LAZ, with a backend) of every ``fused`` point (xyz, rgb, normals,
+    ASPRS class) in the CRS when the model is georeferenced; ``files`` gets them. Returns
+    the message (why a file is missing), the CRS extent of the kept points' local box
+    ``lo``-``hi`` (metres) and whether the LAZ was written."""
     message, extent_crs, laz_written = "", None, False
     if geo.georeferenced and geo.crs_wkt:
+        xyz, rgb, normals, classes = fused
         xyz_crs = geo.to_crs(xyz)
         offset = np.round(np.asarray(geo.origin_crs_m, float))
-        write_las(out.las, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset)
+        kw = {"offset_m": offset, "classification": classes}
+        write_las(out.las, xyz_crs, rgb, normals, geo.crs_wkt, **kw)
         files["las"] = _rel(out, out.las)
         if laspy.LazBackend.detect_available():
-            write_las(out.laz, xyz_crs, rgb, normals, geo.crs_wkt, offset_m=offset, laz=True)
+            write_las(out.laz, xyz_crs, rgb, normals, geo.crs_wkt, laz=True, **kw)
             files["laz"] = _rel(out, out.laz)
             laz_written = True
         extent_crs = {

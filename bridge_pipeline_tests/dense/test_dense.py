@@ -24,6 +24,7 @@ from bridge_pipeline.dense import (
     depth_from_pair,
     filter_cloud,
     normals_from_depth,
+    point_classes,
     read_cloud_result,
     read_colmap_array,
     read_dense_result,
@@ -147,7 +148,7 @@ def test_filters_remove_what_they_should():
     xyz = np.vstack([deck, sparse_noise, far.reshape(-1, 3), ground])
     labels = np.repeat([0, 1, 2, 3], [len(deck), len(sparse_noise), 4000, len(ground)])
     cams = np.array([[2.0, -5.0, 6.0], [2.0, 9.0, 6.0]])
-    keep, steps = filter_cloud(xyz, DenseConfig(), camera_centres=cams)
+    keep, steps, removed_by = filter_cloud(xyz, DenseConfig(), camera_centres=cams)
     kept = np.bincount(labels[keep], minlength=4)
     assert kept[0] > 0.98 * len(deck)  # the deck stays
     assert kept[1] < 0.05 * len(sparse_noise)  # isolated points: density / statistical
@@ -158,6 +159,15 @@ def test_filters_remove_what_they_should():
     assert by_name["distance"].removed >= 4000 - 50
     assert by_name["ground"].parameters["found"] is True
     assert sum(s.removed for s in steps) == len(xyz) - len(keep)
+    # nothing is lost: each point set aside is marked with the filter that did it, and
+    # classified by it (ASPRS: ground 2, noise 7, unclassified 1)
+    assert (removed_by[keep] == -1).all() and (removed_by >= 0).sum() == len(xyz) - len(keep)
+    for i, s in enumerate(steps):
+        assert (removed_by == i).sum() == s.removed
+    classes = point_classes(steps, removed_by)
+    assert (classes[keep] == 1).all()
+    assert (classes[labels == 3] == 2).mean() > 0.95  # the ground plane (its edge: noise)
+    assert (classes[labels == 1] == 7).mean() > 0.9  # isolated points: noise
 
 
 def test_render_view_nearest_point_wins():
@@ -247,10 +257,24 @@ def test_las_reads_back_in_the_crs(tiny):
     assert las.header.parse_crs().to_epsg() == scene.EPSG
     np.testing.assert_allclose(las.header.scales, [0.001] * 3)
     assert np.all(np.abs(las.header.offsets - np.array(scene.ORIGIN)) < 1.0)
+    # the LAS keeps every fused point; those the filters set aside are classified
     xyz_las = np.column_stack([las.x, las.y, las.z])
-    np.testing.assert_allclose(xyz_las, xyz_local + np.array(scene.ORIGIN), atol=6e-4)
-    np.testing.assert_array_equal(np.asarray(las.red) // 257, rgb[:, 0])
-    assert len(las.points) == cloud.n_points
+    xyz_fused, _, rgb_fused = read_ply(tiny["dense"] / "fused.ply")
+    np.testing.assert_allclose(xyz_las, xyz_fused + np.array(scene.ORIGIN), atol=6e-4)
+    np.testing.assert_array_equal(np.asarray(las.red) // 257, rgb_fused[:, 0])
+    assert len(las.points) == cloud.n_points_in
+    removed = {f.name: f.removed for f in cloud.filters}
+    cls = np.asarray(las.classification)
+    assert (cls == 7).sum() == removed["density"] + removed["statistical"]
+    assert (cls == 2).sum() == removed.get("ground", 0)
+    assert (cls == 1).sum() == cloud.n_points + removed.get("distance", 0)
+    # the kept points (what the later stages read) are the unclassified ones, in order
+    kept = xyz_las[cls == 1]
+    assert len(xyz_local) == cloud.n_points <= len(kept)
+    assert np.isin(
+        np.round(xyz_local + np.array(scene.ORIGIN), 3)[:, 0], np.round(kept, 3)[:, 0]
+    ).all()
+    assert len(rgb) == len(xyz_local)
     assert cloud.georeferenced and cloud.epsg == scene.EPSG
     assert cloud.extent_crs_m["min"][0] > scene.ORIGIN[0] - 10
     assert cloud.density_pts_per_m2 > 100
