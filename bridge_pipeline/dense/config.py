@@ -29,7 +29,7 @@ Method = Literal["auto", "cpu", "cuda"]
 # (dense_reconstruction), and the cleaning, georeferencing and previews of the cloud
 # (georeferenced_cloud). Each goes into its own asset's code version.
 DENSE_CODE_VERSION = "dense-3"
-CLOUD_CODE_VERSION = "cloud-3"
+CLOUD_CODE_VERSION = "cloud-4"  # 4: cloud.las keeps every fused point, classified; LAZ
 
 # The settings only georeferenced_cloud reads (cleaning and previews): a change of one of
 # them re-runs the cloud and what follows, never dense stereo.
