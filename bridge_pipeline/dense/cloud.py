@@ -271,7 +271,10 @@ def filter_cloud(
         new_keep = keep
         if len(low) >= max(50, config.ground_min_fraction * len(keep)):
             o3d.utility.random.seed(config.seed)
-            plane, inliers = _pcd(xyz[low]).segment_plane(config.ground_band_m, 3, 500)
+            # probability 1: all iterations, whatever the threads' timing (see planes.py)
+            plane, inliers = _pcd(xyz[low]).segment_plane(
+                config.ground_band_m, 3, 500, probability=1.0
+            )
             a, b, c, d = (float(v) for v in plane)
             norm = float(np.linalg.norm([a, b, c]))
             horizontal = abs(c) / norm > np.cos(np.radians(15.0))

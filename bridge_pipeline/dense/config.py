@@ -28,7 +28,7 @@ Method = Literal["auto", "cpu", "cuda"]
 # Bumped when a change of code changes what the stage writes: the dense stereo and fusion
 # (dense_reconstruction), and the cleaning, georeferencing and previews of the cloud
 # (georeferenced_cloud). Each goes into its own asset's code version.
-DENSE_CODE_VERSION = "dense-3"
+DENSE_CODE_VERSION = "dense-4"  # 4: RANSAC planes found whatever the load
 CLOUD_CODE_VERSION = "cloud-4"  # 4: cloud.las keeps every fused point, classified; LAZ
 
 # The settings only georeferenced_cloud reads (cleaning and previews): a change of one of

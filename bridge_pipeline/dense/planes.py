@@ -162,8 +162,11 @@ def detect_planes(
         # high probability, the one with the most support overall), inliers from all
         sub = rest if len(rest) <= sample else rest[rng.choice(len(rest), sample, replace=False)]
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
+        # probability 1: every iteration runs. Below 1, open3d stops its parallel RANSAC
+        # early at a point that depends on thread timing, so a loaded machine found other
+        # planes (depth maps differed run to run under load, never on an idle one)
         model, _ = cloud.segment_plane(
-            distance_threshold=distance_m, ransac_n=3, num_iterations=iterations
+            distance_threshold=distance_m, ransac_n=3, num_iterations=iterations, probability=1.0
         )
         a, b, c, d = (float(v) for v in model)
         inliers = np.flatnonzero(np.abs(rest @ np.array([a, b, c]) + d) <= distance_m)

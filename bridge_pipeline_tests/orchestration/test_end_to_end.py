@@ -9,8 +9,10 @@ has its defects on elements or says why it has none.
 
 from __future__ import annotations
 
+import contextlib
 import filecmp
 import json
+import multiprocessing
 
 import pytest
 
@@ -42,6 +44,27 @@ SAME_FILES = (
 )
 
 
+def _spin(stop) -> None:
+    while not stop.is_set():
+        pass
+
+
+@contextlib.contextmanager
+def _busy_cpus(n: int):
+    """``n`` processes that keep a core busy each, for the duration."""
+    ctx = multiprocessing.get_context("spawn")
+    stop = ctx.Event()
+    procs = [ctx.Process(target=_spin, args=(stop,), daemon=True) for _ in range(n)]
+    for proc in procs:
+        proc.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        for proc in procs:
+            proc.join(10)
+
+
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     config = SynthConfig(
@@ -60,7 +83,10 @@ def test_the_record_end_to_end_same_upload_same_record(flight, instance, tmp_pat
     first, second = flight
     a, b = tmp_path / "a", tmp_path / "b"
     for up, store in ((first, a), (first, b), (second, a)):
-        summary = process_upload(up, store_root=store, instance=instance)
+        # the second processing of the same upload runs on a loaded machine: thread
+        # timing must not change the record (open3d's early-stopping RANSAC once did)
+        with _busy_cpus(2 if store == b else 0):
+            summary = process_upload(up, store_root=store, instance=instance)
         assert summary["success"], summary
     # the same upload, processed twice: the same files, bit for bit
     one, two = a / "T-E2E-1" / "2024-05-02", b / "T-E2E-1" / "2024-05-02"
