@@ -285,19 +285,11 @@ def _build_scene(config: SynthConfig) -> Scene:
 
 
 def _plan(config: SynthConfig, scene: Scene, date_index: int) -> list[Shot]:
-    if not config.bridge:
-        return plan_survey(
-            scene,
-            config.intrinsics(),
-            config.flight_options,
-            _rng(config.seed, 101, date_index),
-            date_index=date_index,
-        )
+    args = (scene, config.intrinsics(), config.flight_options, _rng(config.seed, 101, date_index))
+    if not config.bridge:  # nothing to fly under: a mapping survey of the site
+        return plan_survey(*args, date_index=date_index)
     return plan_flight(
-        scene,
-        config.intrinsics(),
-        config.flight_options,
-        _rng(config.seed, 101, date_index),
+        *args,
         date_index=date_index,
         max_upward_pitch_deg=CAMERA_PRESETS[config.camera].max_upward_pitch_deg,
     )
