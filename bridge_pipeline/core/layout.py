@@ -8,7 +8,7 @@ stage named like its asset::
     sparse_reconstruction/ model/ (COLMAP binary model), georeference.json, ...
     dense_reconstruction/  fused.ply, dense.json (COLMAP workspace: images/ sparse/ stereo/)
     georeferenced_cloud/   cloud.las, cloud.laz, cloud_local.ply, cloud.json, previews
-    element_labels/        elements.parquet, labelled.las, labelled_local.ply, ...
+    element_labels/        elements.parquet, labelled.las/.laz, labelled_local.ply, ...
     growth_diffs/          pairs.parquet, regions.parquet, masks/<photo>.png, ...
     mapped_defects/        defects3d.parquet, candidates.parquet, observations.parquet
     damage_cubes/          damage_cubes.parquet, element_conditions.parquet, CSVs
@@ -379,6 +379,10 @@ class ElementsLayout(StageLayout):
     @property
     def las(self) -> Path:
         return self.dir / "labelled.las"
+
+    @property
+    def laz(self) -> Path:
+        return self.dir / "labelled.laz"
 
     @property
     def local_ply(self) -> Path:

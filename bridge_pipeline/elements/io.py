@@ -193,7 +193,9 @@ def read_inspection_cloud(
     )
 
 
-def _write_las(path, xyz_crs, rgb, labels, cls, crs_wkt, offset_m) -> None:
+def _write_las(path, xyz_crs, rgb, labels, cls, crs_wkt, offset_m, *, laz: bool = False) -> None:
+    """LAS 1.4 point format 7 (LAZ with ``laz``): ASPRS ``cls``, ``element_id`` as an
+    extra dimension, the CRS as WKT when given."""
     import laspy
     import pyproj
 
@@ -210,7 +212,7 @@ def _write_las(path, xyz_crs, rgb, labels, cls, crs_wkt, offset_m) -> None:
     las.classification = cls
     las.element_id = labels
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:
-        las.write(fh)
+        las.write(fh, do_compress=laz)
 
 
 def _georeference(sparse_dir: SparseLayout | Path | None):

@@ -34,7 +34,7 @@ __all__ = [
 
 # Bumped when a change of code changes the element labels and the element table: part of the
 # asset's code version (orchestration/versions.py).
-CODE_VERSION = "elements-3"
+CODE_VERSION = "elements-4"  # 4: labelled.laz
 
 log = logging.getLogger("bridge_pipeline.elements")
 

@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import laspy
 import numpy as np
 import pandas as pd
 
@@ -147,23 +148,20 @@ def _choose_recipe(
 def _write_clouds(
     out: ElementsLayout, xyz, normals, rgb, seg: Segmentation, geo, origin
 ) -> tuple[dict[str, str], bool]:
-    """The labelled cloud as PLY (local frame, m) and LAS (the CRS when the georeference
-    places the model, else the local frame); the summary's file entries and whether the
-    LAS is georeferenced."""
+    """The labelled cloud as PLY (local frame, m), LAS and LAZ (the CRS when the
+    georeference places the model, else the local frame); the summary's file entries and
+    whether the LAS is georeferenced."""
     _write_ply(out.local_ply, xyz, normals, rgb, seg.labels, seg.class_code)
     georef = bool(geo and geo.georeferenced and geo.crs_wkt and origin is not None)
     xyz_crs = geo.to_crs(xyz) if georef else xyz
     offset = np.round(origin) if georef else np.round(xyz.min(axis=0))
-    _write_las(
-        out.las,
-        xyz_crs,
-        rgb,
-        seg.labels,
-        seg.class_code,
-        geo.crs_wkt if georef else None,
-        offset,
-    )
-    return {"ply_local": out.local_ply.name, "las": out.las.name}, georef
+    args = (xyz_crs, rgb, seg.labels, seg.class_code, geo.crs_wkt if georef else None, offset)
+    _write_las(out.las, *args)
+    files = {"ply_local": out.local_ply.name, "las": out.las.name}
+    if laspy.LazBackend.detect_available():  # lazrs is a dependency; a custom install may lack it
+        _write_las(out.laz, *args, laz=True)
+        files["laz"] = out.laz.name
+    return files, georef
 
 
 def _element_frame(rows: list[dict]) -> pd.DataFrame:

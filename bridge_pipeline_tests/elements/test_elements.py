@@ -198,6 +198,12 @@ def test_run_elements_outputs(tmp_path):
     assert set(np.unique(las.classification)) >= {17}
     _, lab2 = read_labelled(out)
     assert np.array_equal(np.asarray(las.element_id), lab2)
+    # and compressed (lazrs is a dependency): the same points, classes and element ids
+    laz = laspy.read(out / "labelled.laz")
+    assert laz.header.are_points_compressed and res.summary["files"]["laz"] == "labelled.laz"
+    assert np.array_equal(np.asarray(laz.X), np.asarray(las.X))
+    assert np.array_equal(np.asarray(laz.classification), np.asarray(las.classification))
+    assert np.array_equal(np.asarray(laz.element_id), lab2)
     assert res.summary["method"] == "auto"
     # the element table is written in the contract's columns and order
     from bridge_pipeline.core.contracts import ELEMENTS
