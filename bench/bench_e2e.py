@@ -61,6 +61,7 @@ FLOORS = {
     "cs": 0.85,
     "cs_qty": 1.0,
     "tracked": 0.90,
+    "elements": 1.0,
 }
 
 _COLUMNS = {
@@ -71,6 +72,7 @@ _COLUMNS = {
     "aashto": "aashto_right",
     "cs": "cs_right",
     "cs_qty": "cs_quantity_within",
+    "elements": "elements_found",
 }
 
 

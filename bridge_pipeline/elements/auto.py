@@ -35,6 +35,12 @@ CLASS_UNCLASSIFIED, CLASS_GROUND, CLASS_VEGETATION, CLASS_ROAD = 1, 2, 5, 11
 
 # No pier stands within this distance of an abutment face (metres along the axis).
 PIER_CLEARANCE_M = 1.0
+# A pier's extent along the axis is at least this (metres; walls and columns are 0.3 m
+# thick or more, and their points spread a little).
+PIER_MIN_LENGTH_M = 0.2
+PIER_MIN_SHARE = 0.01
+# ... and at most this (a pier wall or a row of columns with its cap).
+PIER_MAX_LENGTH_M = 3.0
 
 
 class AutoSegmentError(ValueError):
@@ -81,6 +87,43 @@ def _runs(values: np.ndarray, bin_m: float, max_gap_m: float) -> list[tuple[floa
     v = np.sort(values)
     breaks = np.flatnonzero(np.diff(v) > max(max_gap_m, bin_m)) + 1
     return [(float(p[0]), float(p[-1]), len(p)) for p in np.split(v, breaks)]
+
+
+def _dense_runs(
+    values: np.ndarray, bin_m: float, max_gap_m: float, *, ratio: float = 5.0
+) -> list[tuple[float, float, int]]:
+    """Runs of a 1-D sample where it is much denser than its own background: (min, max,
+    count). A ``bin_m`` bin counts when it holds more than ``ratio`` x the median count of
+    all the bins over the sample's range; counted bins closer than ``max_gap_m`` merge.
+    On a sample with no background (a median of 0) this is :func:`_runs`. A pier stands
+    out of the substructure band this way even when scattered points (girder webs seen
+    from the side, vegetation, noise) fill the band from one abutment to the other, which
+    made every occupied run one run, and no pier was found."""
+    if len(values) == 0:
+        return []
+    lo = float(values.min())
+    idx = np.floor((values - lo) / bin_m).astype(np.int64)
+    counts = np.bincount(idx)
+    dense = np.flatnonzero(counts > max(ratio * float(np.median(counts)), 0.0))
+    if len(dense) == 0:
+        return []
+    keep = np.isin(idx, dense)
+    return _runs(values[keep], bin_m, max_gap_m)
+
+
+def _pier_runs(s_sub: np.ndarray) -> list[tuple[float, float, int]]:
+    """Where piers may stand along the axis: the runs of the substructure band's points
+    (``s``, metres). A pier is compact along the axis (a wall or a row of columns, at
+    most :data:`PIER_MAX_LENGTH_M`), so a longer run is scattered points joining the
+    piers (girder webs seen from the side, vegetation, noise) and the piers in it are
+    its much denser parts (:func:`_dense_runs`)."""
+    out: list[tuple[float, float, int]] = []
+    for a, b, n in _runs(s_sub, 0.1, 0.5):
+        if b - a <= PIER_MAX_LENGTH_M:
+            out.append((a, b, n))
+        else:
+            out += _dense_runs(s_sub[(s_sub >= a) & (s_sub <= b)], 0.1, 0.5)
+    return out
 
 
 def estimate_frame(xyz: np.ndarray, normals: np.ndarray) -> BridgeFrame:
@@ -191,8 +234,8 @@ class _Points:
     """Per-point quantities (all (n,)) the naming rules share.
 
     ``s``, ``t`` along and across the bridge, ``at = |t|``, ``z`` height (metres);
-    ``nz`` the normal's up component and ``ns`` its component along the axis;
-    ``ground_h`` the terrain height under each point (m), ``ground`` the terrain points;
+    ``nz`` the normal's up component, ``ns`` its component along the axis and ``nt``
+    across it; ``ground_h`` the terrain height under each point (m), ``ground`` the terrain points;
     ``in_width`` within the deck's half width, ``in_deck_s`` between the deck ends.
     """
 
@@ -207,6 +250,7 @@ class _Points:
     ground: np.ndarray
     in_width: np.ndarray
     in_deck_s: np.ndarray
+    nt: np.ndarray
 
 
 def _points(xyz: np.ndarray, normals: np.ndarray, fr: BridgeFrame) -> _Points:
@@ -222,7 +266,8 @@ def _points(xyz: np.ndarray, normals: np.ndarray, fr: BridgeFrame) -> _Points:
     ground = (z < ground_h + 0.4) & (nz > 0.6) & (z < zsf - 1.0)
     in_width = at <= hw + 0.05
     in_deck_s = (s >= s0 - 0.02) & (s <= s1 + 0.02)
-    return _Points(xyz, s, t, at, z, nz, ns, ground_h, ground, in_width, in_deck_s)
+    nt = normals[:, :2] @ fr.across
+    return _Points(xyz, s, t, at, z, nz, ns, ground_h, ground, in_width, in_deck_s, nt)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -314,18 +359,63 @@ def _label_deck(p: _Points, fr: BridgeFrame, labels: _Labels, ends: _Ends) -> _G
     sup_bot &= s < ends.s_af2
     sup_bot &= at < hw
     has_girders = sup_bot.sum() > 0.05 * max(1, ((nz < -0.85) & (np.abs(z - zsf) < 0.03)).sum())
+    webs = None if has_girders else _exterior_webs(p, fr, ends)
+    has_girders = has_girders or webs is not None
     deck_type = "deck" if has_girders else "slab"
     labels.add("deck", "Deck" if has_girders else "Slab", deck_type, deck_mask)
 
     z_sub_top = zsf - 0.02
     lines: list[tuple[float, float]] = []
     z_gb = float("nan")
-    if has_girders:
+    if webs is not None:
+        z_gb, lines = webs
+        z_sub_top = z_gb - 0.03
+    elif has_girders:
         z_gb = _mode(z[sup_bot], 0.02)
         gb = sup_bot & (np.abs(z - z_gb) < 0.03)
         lines = [(a, b) for a, b, c in _runs(t[gb], 0.02, 0.08) if c >= 10]
         z_sub_top = z_gb - 0.03
     return _Girders(has_girders, z_gb, lines, z_sub_top)
+
+
+# The width given to an exterior girder seen only on its outer face (metres): RC girders
+# of short highway spans are 0.3-0.6 m wide.
+WEB_ONLY_GIRDER_WIDTH_M = 0.45
+# Share of the span (0.5 m bins between the abutment faces) an exterior web must cover.
+WEB_MIN_COVER = 0.5
+
+
+def _exterior_webs(
+    p: _Points, fr: BridgeFrame, ends: _Ends
+) -> tuple[float, list[tuple[float, float]]] | None:
+    """The exterior girders of a bridge whose girder bottoms the cloud lacks (the flight
+    saw the girders from the sides only): an outward-facing vertical face under the deck
+    edge, below the soffit along most of the span, on both sides. Returns the girder
+    bottoms' height (the faces' lower edge, m) and the two girders' lines ``(t_min,
+    t_max)`` (outer face and ``WEB_ONLY_GIRDER_WIDTH_M`` in), or None (a slab: nothing
+    hangs under its edges between the piers)."""
+    s, t, z, at, nt = p.s, p.t, p.z, p.at, p.nt
+    hw, zsf = fr.half_width_m, fr.z_soffit_m
+    face = (z < zsf - 0.1) & (z > zsf - 1.6) & (s > ends.s_af1) & (s < ends.s_af2)
+    face &= (np.sign(t) * nt > 0.8) & (at > hw - 1.5) & (at < hw + 0.1)
+    bins = np.arange(ends.s_af1, ends.s_af2 + 0.5, 0.5)
+    if len(bins) < 3:
+        return None
+    sides, edges = [], []
+    for side in (t < 0, t > 0):
+        f = face & side
+        counts, _ = np.histogram(s[f], bins=bins)
+        if (counts >= 5).mean() < WEB_MIN_COVER:
+            return None
+        sides.append(_mode(t[f], 0.01))
+        # the faces' lower edge, bin by bin along the span (a pier column's outer face
+        # reaches lower in a few bins only)
+        k = np.digitize(s[f], bins)
+        zf = z[f]
+        edges += [float(np.percentile(zf[k == i], 5)) for i in np.unique(k) if (k == i).sum() >= 5]
+    z_gb = float(np.median(edges))
+    w = WEB_ONLY_GIRDER_WIDTH_M
+    return z_gb, [(sides[0] - 0.02, sides[0] + w), (sides[1] - w, sides[1] + 0.02)]
 
 
 def _find_piers(
@@ -341,12 +431,19 @@ def _find_piers(
     # in front of an abutment face is that face (seen a little off, or its footing)
     piers = [
         r
-        for r in _runs(s[sub], 0.1, 0.5)
+        for r in _pier_runs(s[sub])
         if r[2] >= 30
         and r[0] > ends.s_af1 + PIER_CLEARANCE_M
         and r[1] < ends.s_af2 - PIER_CLEARANCE_M
     ]
-    return sub, piers
+    # a pier wall or column is at least 0.3 m thick, and holds more than a few stray
+    # points: a shorter clump, or one with under 1 % of the points of the best-seen pier
+    # (piers of one flight are seen unequally: 19,512 and 520,231 points on a slab
+    # bridge's two walls), is noise or a bush
+    most = max((r[2] for r in piers), default=0)
+    return sub, [
+        r for r in piers if r[1] - r[0] >= PIER_MIN_LENGTH_M and r[2] >= PIER_MIN_SHARE * most
+    ]
 
 
 def _label_girders(

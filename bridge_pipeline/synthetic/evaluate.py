@@ -35,6 +35,10 @@ The figures (:func:`score_inspection`), each over what it names:
   :data:`QUANTITY_TOLERANCE` (sum of absolute differences over the truth's CS2-CS4 sum).
   The truth's quantities follow the record's own rule
   (:func:`bridge_pipeline.cubes.conditions.defect_quantity`) on the true geometry.
+- ``elements_found``: of the truth elements that carry a defect on the date, the share
+  that some element the record names is identified with (as for ``element_right``);
+  ``elements_missed`` lists the others. It measures the element stage on the pipeline's
+  own cloud whatever the detector found.
 
 Tracking (:func:`score_tracking`), for a later date against the earlier one: a matched
 pair (a cube with a ``previous_defect_key``) is *right* when both cubes are on the same
@@ -556,6 +560,16 @@ def _quantity_figures(truth: Truth, record: Record, identity) -> dict[str, Any]:
     }
 
 
+def _elements_found(truth: Truth, identity: Mapping[str, str | None]) -> dict[str, Any]:
+    carrying = {d.element_id for d in truth.defects}
+    named = {v for v in identity.values() if v}
+    return {
+        "elements_with_defects": len(carrying),
+        "elements_found": _share(len(carrying & named), len(carrying)),
+        "elements_missed": sorted(carrying - named),
+    }
+
+
 def score_inspection(record: Record, truth: Truth, fit: Fit | None = None) -> InspectionScore:
     """Score one inspection's record against its truth (see the module docstring)."""
     fit = fit or fit_to_truth(record, truth)
@@ -590,6 +604,9 @@ def score_inspection(record: Record, truth: Truth, fit: Fit | None = None) -> In
         "cs_right": _share(cs_ok, len(on)),
         **_quantity_figures(truth, record, identity),
         "elements_named": sum(1 for v in identity.values() if v),
+        # the truth elements that carry a defect on this date, and the share of them the
+        # record names (some pipeline element identified with each): whatever the detector
+        **_elements_found(truth, identity),
         "cubes_on_element": int((cubes["element_id"].fillna("").astype(str) != "").sum()),
         "width_error_mm": float(np.median(width_err)) if width_err else math.nan,
         "camera_fit_m": fit.residual_median_m,

@@ -71,6 +71,49 @@ def test_points_in_front_of_an_abutment_face_are_not_a_pier():
     assert _piers(noisy.elements) == _piers(clean.elements)
 
 
+def test_piers_stand_out_of_points_scattered_along_the_whole_span():
+    """A dense cloud fills the band under the girders with scattered points from one
+    abutment to the other (webs seen from the side, vegetation, noise); the piers must
+    still be found, as the much denser parts of it (before: one run, no pier). In the
+    pipeline's own clouds a pier holds 50-500 x the scattered points' density per 0.1 m
+    of the axis; here about 15 x."""
+    scene, xyz, nrm, _ = _cloud("girder")
+    lay = scene.layout
+    rng = np.random.default_rng(1)
+    n = 4000
+    xb = rng.uniform(lay["x0_m"], lay["x1_m"], n)  # bridge frame: x along the axis
+    yb = rng.uniform(-lay["half_width_m"], lay["half_width_m"], n)
+    zb = rng.uniform(1.0, lay["z_soffit_m"] - 0.3, n)
+    scatter = scene.to_world(np.column_stack([xb, yb, zb]))
+    seg = segment(np.vstack([xyz, scatter]), np.vstack([nrm, np.tile([1.0, 0, 0], (n, 1))]))
+    assert _piers(seg.elements) == _piers(scene.elements) == {"1"}
+
+
+def test_girders_seen_only_from_the_sides_are_girders_not_a_slab():
+    """A flight that never reconstructs the girder bottoms (side passes only) still shows
+    the exterior girders' outer faces under the deck edges: the bridge is a girder bridge,
+    with its two exterior girders named (before: a "Slab" and no girder)."""
+    scene, xyz, nrm, truth = _cloud("girder")
+    lay = scene.layout
+    xb = scene.to_bridge(xyz)
+    below = xb[:, 2] < lay["z_top_m"] - 0.4  # under the deck slab
+    gone = below & (nrm[:, 2] < -0.5)  # every down-facing face under it
+    types = {i for i, e in enumerate(scene.elements) if e.type == "girder"}
+    interior = np.isin(truth, list(types)) & (np.abs(xb[:, 1]) < max(lay["girder_y_m"]) - 0.3)
+    keep = ~gone & ~interior
+    seg = segment(xyz[keep], nrm[keep])
+    deck = next(r for r in seg.table if r["element_id"] == "deck")
+    assert deck["type"] == "deck"
+    girders = sorted(e.element_id for e in seg.elements if e.type == "girder")
+    spans = int(lay.get("n_spans", len(lay["pier_x_m"]) + 1))
+    assert {g.rsplit("-", 1)[1] for g in girders} == {"g1", "g2"} and len(girders) == 2 * spans
+    # each named girder is a true exterior girder
+    for i, e in enumerate(seg.elements):
+        if e.type == "girder":
+            votes = np.bincount(truth[keep][seg.labels == i])
+            assert scene.elements[int(votes.argmax())].type == "girder"
+
+
 @pytest.mark.parametrize(
     ("recipe", "match"),
     [
