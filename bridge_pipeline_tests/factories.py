@@ -118,3 +118,22 @@ def stand_in_assets(graph, *, code_versions=None, keep=()):
 
         out.append(_stage)
     return out
+
+
+def small_flight(landing: Path, bridge_id: str, **options) -> list[Path]:
+    """The orchestration tests' generated two-date flight (16 photos of 1024 x 768 per
+    date, seed 5), written under ``landing``; ``options`` override SynthConfig fields."""
+    from bridge_pipeline.synthetic import SynthConfig, generate
+
+    config = SynthConfig(
+        **{
+            "bridge_id": bridge_id,
+            "dates": ("2024-05-02", "2025-05-06"),
+            "seed": 5,
+            "n_images": 16,
+            "width_px": 1024,
+            "height_px": 768,
+            **options,
+        }
+    )
+    return generate(config, landing, workers=2)

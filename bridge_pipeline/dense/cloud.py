@@ -391,33 +391,38 @@ def write_las(
     path: Path,
     xyz_crs: np.ndarray,
     rgb: np.ndarray,
-    normals: np.ndarray,
-    crs_wkt: str,
+    crs_wkt: str | None,
     *,
     offset_m: np.ndarray,
-    laz: bool = False,
     classification: np.ndarray | None = None,
+    extra: Mapping[str, np.ndarray] | None = None,
+    laz_path: Path | None = None,
 ) -> None:
-    """LAS 1.4 point format 7 with the CRS as WKT, 1 mm scale, normals as extra bytes and
-    ``classification`` (ASPRS classes, default 1, unclassified)."""
+    """LAS 1.4 point format 7: 1 mm scale, the CRS as WKT (when given), 16-bit colour,
+    ``classification`` (ASPRS classes, default 1, unclassified) and ``extra`` dimensions
+    (name -> array, in the array's dtype); the same points compressed to ``laz_path``
+    when given (needs a LAZ backend)."""
     import pyproj
 
     header = laspy.LasHeader(point_format=7, version="1.4")
     header.scales = np.array([0.001, 0.001, 0.001])
     header.offsets = np.asarray(offset_m, float)
-    header.add_crs(pyproj.CRS.from_wkt(crs_wkt))
-    header.add_extra_dims(
-        [laspy.ExtraBytesParams(name=n, type=np.float32) for n in ("NormalX", "NormalY", "NormalZ")]
-    )
+    if crs_wkt:
+        header.add_crs(pyproj.CRS.from_wkt(crs_wkt))
+    extra = dict(extra or {})
+    header.add_extra_dims([laspy.ExtraBytesParams(name=n, type=v.dtype) for n, v in extra.items()])
     las = laspy.LasData(header)
     las.x, las.y, las.z = xyz_crs[:, 0], xyz_crs[:, 1], xyz_crs[:, 2]
     rgb16 = rgb.astype(np.uint16) * 257
     las.red, las.green, las.blue = rgb16[:, 0], rgb16[:, 1], rgb16[:, 2]
-    las.NormalX, las.NormalY, las.NormalZ = normals[:, 0], normals[:, 1], normals[:, 2]
     las.classification = (
         np.full(len(xyz_crs), LAS_UNCLASSIFIED, np.uint8)
         if classification is None
         else np.asarray(classification, np.uint8)
     )
-    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
-        las.write(fh, do_compress=laz)
+    for name, values in extra.items():
+        setattr(las, name, values)
+    for target, compress in ((path, False), (laz_path, True)):
+        if target is not None:
+            with atomic_file(target) as tmp, open(tmp, "wb") as fh:
+                las.write(fh, do_compress=compress)

@@ -442,13 +442,20 @@ def _write_crs_files(
         xyz, rgb, normals, classes = fused
         xyz_crs = geo.to_crs(xyz)
         offset = np.round(np.asarray(geo.origin_crs_m, float))
-        kw = {"offset_m": offset, "classification": classes}
-        write_las(out.las, xyz_crs, rgb, normals, geo.crs_wkt, **kw)
+        laz_written = bool(laspy.LazBackend.detect_available())
+        write_las(
+            out.las,
+            xyz_crs,
+            rgb,
+            geo.crs_wkt,
+            offset_m=offset,
+            classification=classes,
+            extra={f"Normal{a}": normals[:, i].astype(np.float32) for i, a in enumerate("XYZ")},
+            laz_path=out.laz if laz_written else None,
+        )
         files["las"] = _rel(out, out.las)
-        if laspy.LazBackend.detect_available():
-            write_las(out.laz, xyz_crs, rgb, normals, geo.crs_wkt, laz=True, **kw)
+        if laz_written:
             files["laz"] = _rel(out, out.laz)
-            laz_written = True
         extent_crs = {
             "min": geo.to_crs(lo[None])[0].tolist(),
             "max": geo.to_crs(hi[None])[0].tolist(),

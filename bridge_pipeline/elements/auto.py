@@ -104,11 +104,8 @@ def _dense_runs(
     lo = float(values.min())
     idx = np.floor((values - lo) / bin_m).astype(np.int64)
     counts = np.bincount(idx)
-    dense = np.flatnonzero(counts > max(ratio * float(np.median(counts)), 0.0))
-    if len(dense) == 0:
-        return []
-    keep = np.isin(idx, dense)
-    return _runs(values[keep], bin_m, max_gap_m)
+    dense = counts > ratio * float(np.median(counts))
+    return _runs(values[dense[idx]], bin_m, max_gap_m)
 
 
 def _pier_runs(s_sub: np.ndarray) -> list[tuple[float, float, int]]:

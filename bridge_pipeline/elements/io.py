@@ -193,28 +193,6 @@ def read_inspection_cloud(
     )
 
 
-def _write_las(path, xyz_crs, rgb, labels, cls, crs_wkt, offset_m, *, laz: bool = False) -> None:
-    """LAS 1.4 point format 7 (LAZ with ``laz``): ASPRS ``cls``, ``element_id`` as an
-    extra dimension, the CRS as WKT when given."""
-    import laspy
-    import pyproj
-
-    header = laspy.LasHeader(point_format=7, version="1.4")
-    header.scales = np.array([0.001, 0.001, 0.001])
-    header.offsets = np.asarray(offset_m, float)
-    if crs_wkt:
-        header.add_crs(pyproj.CRS.from_wkt(crs_wkt))
-    header.add_extra_dims([laspy.ExtraBytesParams(name="element_id", type=np.int32)])
-    las = laspy.LasData(header)
-    las.x, las.y, las.z = xyz_crs[:, 0], xyz_crs[:, 1], xyz_crs[:, 2]
-    rgb16 = rgb.astype(np.uint16) * 257
-    las.red, las.green, las.blue = rgb16[:, 0], rgb16[:, 1], rgb16[:, 2]
-    las.classification = cls
-    las.element_id = labels
-    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
-        las.write(fh, do_compress=laz)
-
-
 def _georeference(sparse_dir: SparseLayout | Path | None):
     """The sparse stage's georeference, or None (no folder, or no georeference in it)."""
     if sparse_dir is None:

@@ -31,7 +31,6 @@ from bridge_pipeline.elements.io import (
     _georeference,
     _no_elements,
     _preview,
-    _write_las,
     _write_ply,
     previous_in_frame,
 )
@@ -155,11 +154,22 @@ def _write_clouds(
     georef = bool(geo and geo.georeferenced and geo.crs_wkt and origin is not None)
     xyz_crs = geo.to_crs(xyz) if georef else xyz
     offset = np.round(origin) if georef else np.round(xyz.min(axis=0))
-    args = (xyz_crs, rgb, seg.labels, seg.class_code, geo.crs_wkt if georef else None, offset)
-    _write_las(out.las, *args)
+    from bridge_pipeline.dense import write_las
+
+    laz = bool(laspy.LazBackend.detect_available())  # lazrs is a dependency; a custom
+    # install may lack it
+    write_las(
+        out.las,
+        xyz_crs,
+        rgb,
+        geo.crs_wkt if georef else None,
+        offset_m=offset,
+        classification=seg.class_code,
+        extra={"element_id": np.asarray(seg.labels, np.int32)},
+        laz_path=out.laz if laz else None,
+    )
     files = {"ply_local": out.local_ply.name, "las": out.las.name}
-    if laspy.LazBackend.detect_available():  # lazrs is a dependency; a custom install may lack it
-        _write_las(out.laz, *args, laz=True)
+    if laz:
         files["laz"] = out.laz.name
     return files, georef
 

@@ -48,7 +48,7 @@ def _dense():
 _VERSIONS = {
     "flight_images": lambda: _m("images", "catalogue").CODE_VERSION,
     # the detector's config hash covers its code version and the shipped model's bytes
-    "defect_masks": lambda: _detector(),
+    "defect_masks": _detector,
     "sparse_reconstruction": lambda: _hashed(("reconstruction", "config"), "SPARSE_PRESETS"),
     "dense_reconstruction": lambda: (
         f"{_m('dense', 'config').DENSE_CODE_VERSION}-{_dense().stereo_hash[:8]}"
@@ -56,7 +56,7 @@ _VERSIONS = {
     "georeferenced_cloud": lambda: (
         f"{_m('dense', 'config').CLOUD_CODE_VERSION}-{_dense().cloud_hash[:8]}"
     ),
-    "element_labels": lambda: _elements(),
+    "element_labels": _elements,
     # these config hashes include the stage's CODE_VERSION
     "growth_diffs": lambda: _hashed(("growth", "config"), "GROWTH_PRESETS"),
     "mapped_defects": lambda: _hashed(("mapping", "config"), "MAPPING_PRESETS"),

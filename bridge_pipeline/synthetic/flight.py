@@ -239,7 +239,14 @@ def plan_flight(
         lay, intr, options, rng, counts, walls=walls, max_upward_pitch_deg=max_upward_pitch_deg
     )
     plan = _plan_passes(geo, counts, date_index, rng)
-    return _fly(scene, geo, plan, options, rng)
+    return _fly(
+        scene,
+        plan,
+        options,
+        rng,
+        max_upward_pitch_deg=geo.max_upward_pitch_deg,
+        deck=(geo.x0, geo.x1, geo.hw, geo.z_sof),
+    )
 
 
 SURVEY_HEIGHT_M = 22.0  # above the banks
@@ -272,33 +279,12 @@ def plan_survey(
         y = (k - (lines - 1) / 2) * 0.4 * side_footprint
         sgn = 1.0 if (k + date_index) % 2 == 0 else -1.0
         xs = (np.arange(m) - (m - 1) / 2) * spacing * sgn + phase
-        look = np.array([sgn * math.cos(math.radians(SURVEY_PITCH_DEG)), 0.0, 0.0])
-        look[2] = math.sin(math.radians(SURVEY_PITCH_DEG))
+        pitch = math.radians(SURVEY_PITCH_DEG)
+        look = np.array([sgn * math.cos(pitch), 0.0, math.sin(pitch)])
         for x in xs:
             plan.append((f"survey-{k + 1}", np.array([x, y, SURVEY_HEIGHT_M + dz]), look, None))
-    lay = scene.layout
-    geo = _FlightGeometry(
-        x0=lay["x0_m"],
-        x1=lay["x0_m"],  # no deck: no photo is under one
-        hw=0.0,
-        z_top=0.0,
-        z_sof=0.0,
-        x_lo=float(min(p[1][0] for p in plan)),
-        x_hi=float(max(p[1][0] for p in plan)),
-        standoff=SURVEY_HEIGHT_M,
-        phase=phase,
-        dz=dz,
-        z_low=SURVEY_HEIGHT_M,
-        z_high=SURVEY_HEIGHT_M,
-        y_under=0.0,
-        z_under=0.0,
-        sa=0.0,
-        sb=0.0,
-        g=1.0,
-        walls=False,
-        max_upward_pitch_deg=0.0,
-    )
-    return _fly(scene, geo, plan, options, rng)
+    # no deck: no photo is under one; the gimbal looks down only
+    return _fly(scene, plan, options, rng, max_upward_pitch_deg=0.0)
 
 
 def _flight_geometry(
@@ -484,13 +470,17 @@ def _under_pass(
 
 def _fly(
     scene: Scene,
-    geo: _FlightGeometry,
     plan: list[_Planned],
     options: FlightOptions,
     rng: np.random.Generator,
+    *,
+    max_upward_pitch_deg: float,
+    deck: tuple[float, float, float, float] | None = None,
 ) -> list[Shot]:
     """Fly the plan: jitter each pose, keep it clear of the structure, time it and add
-    the GPS error (world frame, metres)."""
+    the GPS error (world frame, metres). ``deck`` is the box under the deck (bridge frame:
+    ``x0, x1``, half width, soffit height), where fixes get the under-deck noise; None
+    for a site with no deck."""
     R_wb = scene.bridge_from_world.T  # world_from_bridge
     shots: list[Shot] = []
     gps = options.gps
@@ -510,9 +500,7 @@ def _fly(
             pitch = math.degrees(math.asin(float(np.clip(dw[2], -1, 1))))
         heading = _heading_of(dw) + float(rng.normal(0, options.jitter_heading_deg))
         pitch_j = float(
-            np.clip(
-                pitch + rng.normal(0, options.jitter_pitch_deg), -89.0, geo.max_upward_pitch_deg
-            )
+            np.clip(pitch + rng.normal(0, options.jitter_pitch_deg), -89.0, max_upward_pitch_deg)
         )
         roll = float(rng.normal(0, options.jitter_roll_deg))
         R, t = look_at_cam_from_world(pw, heading, pitch_j, roll)
@@ -522,7 +510,10 @@ def _fly(
                 time_s += float(rng.uniform(15.0, 40.0))
         prev_pass = name
         under_deck = bool(
-            geo.x0 < pos_b[0] < geo.x1 and abs(pos_b[1]) < geo.hw and pos_b[2] < geo.z_sof
+            deck is not None
+            and deck[0] < pos_b[0] < deck[1]
+            and abs(pos_b[1]) < deck[2]
+            and pos_b[2] < deck[3]
         )
         step, white = _gps_step(gps, under_deck, rng)
         drift = drift + step

@@ -514,6 +514,9 @@ class _Shared:
     tz: dt.timezone  # local standard time of the origin's longitude
 
 
+_DEFECT_COUNTS = ("cracks", "pattern_areas", "spalls", "new_cracks_per_date")
+
+
 def _build_shared(
     config: SynthConfig,
     todo: list[int],
@@ -535,10 +538,7 @@ def _build_shared(
         _ss(seed, 5),
         max(todo) + 1,
         # a site with no bridge has no concrete to damage
-        cracks=config.cracks if config.bridge else 0,
-        pattern_areas=config.pattern_areas if config.bridge else 0,
-        spalls=config.spalls if config.bridge else 0,
-        new_cracks_per_date=config.new_cracks_per_date if config.bridge else 0,
+        **{k: getattr(config, k) if config.bridge else 0 for k in _DEFECT_COUNTS},
     )
     shared = (scene, bank, atlas, distractors, intr, config.sensor)
     shared_path = _dump(shared, scratch / "shared.pkl") if pool else "shared"

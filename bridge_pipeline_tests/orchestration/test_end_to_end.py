@@ -20,13 +20,13 @@ from bridge_pipeline.core import contracts as C
 from bridge_pipeline.core.layout import InspectionLayout
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.commands import process_upload
-from bridge_pipeline.synthetic import SynthConfig, generate
 from bridge_pipeline.synthetic.evaluate import (
     load_truth,
     read_record,
     score_inspection,
     score_tracking,
 )
+from bridge_pipeline_tests.factories import small_flight
 
 # every file the record and its inputs are read from, stage by stage
 SAME_FILES = (
@@ -67,15 +67,7 @@ def _busy_cpus(n: int):
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    config = SynthConfig(
-        bridge_id="T-E2E-1",
-        dates=("2024-05-02", "2025-05-06"),
-        seed=5,
-        n_images=16,
-        width_px=1024,
-        height_px=768,
-    )
-    return generate(config, tmp_path_factory.mktemp("landing"), workers=2)
+    return small_flight(tmp_path_factory.mktemp("landing"), "T-E2E-1")
 
 
 @pytest.mark.slow
@@ -143,8 +135,9 @@ def test_a_flight_with_no_bridge_in_it_files_no_record_and_says_why(instance, tm
     """A survey over a creek crossing with no structure on it (generated): every stage
     runs, the element stage says "no bridge found", and the inspection has no cubes and no
     condition states; the CLI and the report say why."""
-    config = SynthConfig(
-        bridge_id="T-NOBRIDGE",
+    (upload,) = small_flight(
+        tmp_path / "landing",
+        "T-NOBRIDGE",
         dates=("2024-05-02",),
         seed=11,
         n_images=12,
@@ -152,7 +145,6 @@ def test_a_flight_with_no_bridge_in_it_files_no_record_and_says_why(instance, tm
         height_px=600,
         bridge=False,
     )
-    (upload,) = generate(config, tmp_path / "landing", workers=2)
     assert len(load_truth(upload).defects) == 0
     summary = process_upload(upload, store_root=tmp_path / "store", instance=instance)
     out = capsys.readouterr().out

@@ -20,7 +20,7 @@ from bridge_pipeline.core.landing import READY_FILE, write_ready
 from bridge_pipeline.core.layout import InspectionLayout, PhotoId
 from bridge_pipeline.core.store import InspectionKey, LocalArtifactStore
 from bridge_pipeline.orchestration.commands import process_upload
-from bridge_pipeline.synthetic import SynthConfig, generate
+from bridge_pipeline_tests.factories import small_flight
 
 
 def _split_into_folders(upload) -> dict[str, str]:
@@ -41,15 +41,7 @@ def _split_into_folders(upload) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    config = SynthConfig(
-        bridge_id="T-SUB-1",
-        dates=("2024-05-02", "2025-05-06"),
-        seed=5,
-        n_images=16,
-        width_px=1024,
-        height_px=768,
-    )
-    ups = generate(config, tmp_path_factory.mktemp("landing"), workers=2)
+    ups = small_flight(tmp_path_factory.mktemp("landing"), "T-SUB-1")
     return ups, [_split_into_folders(u) for u in ups]
 
 
