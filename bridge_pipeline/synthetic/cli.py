@@ -58,6 +58,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the same site with no structure on it, flown as a mapping survey (no defects)",
     )
+    p.add_argument(
+        "--survey-pitch",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="camera pitch of the --no-bridge survey (default -75; -90 is nadir only)",
+    )
+    p.add_argument(
+        "--exif-focal-error",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="the EXIF focal length is off by this fraction (0.05: 5 %% too long)",
+    )
+    p.add_argument(
+        "--no-calibration",
+        action="store_true",
+        help="flight.json names the camera but gives no intrinsics, as a real upload does",
+    )
     p.add_argument("--workers", type=int, default=None, help="render processes (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -94,6 +113,9 @@ def run(args: argparse.Namespace) -> int:
         k1=args.k1,
         origin=origin,
         bridge=not args.no_bridge,
+        exif_focal_error=args.exif_focal_error,
+        calibration_in_flight_json=not args.no_calibration,
+        **({} if args.survey_pitch is None else {"survey_pitch_deg": args.survey_pitch}),
         **({} if args.standoff is None else {"standoff_m": args.standoff}),
         **({} if args.cracks is None else {"cracks": args.cracks}),
     )

@@ -51,8 +51,12 @@ def build_exif(
     exposure_s: float,
     iso: int,
     f_number: float = 5.6,
+    focal_scale: float = 1.0,
 ) -> bytes:
-    """EXIF bytes for ``Image.save(..., exif=...)``. ``capture_local`` must be tz-aware."""
+    """EXIF bytes for ``Image.save(..., exif=...)``. ``capture_local`` must be tz-aware.
+
+    ``focal_scale`` scales the focal length written (``FocalLength`` and
+    ``FocalLengthIn35mmFilm``): a camera whose EXIF misstates its lens."""
     if capture_local.tzinfo is None:
         raise ValueError("capture_local must be timezone-aware")
     ex = Image.Exif()
@@ -74,8 +78,8 @@ def build_exif(
         f"{'+' if mins >= 0 else '-'}{abs(mins) // 60:02d}:{abs(mins) % 60:02d}"
     )
     e[ExifTags.Base.SubsecTimeOriginal] = f"{capture_local.microsecond // 10000:02d}"
-    e[ExifTags.Base.FocalLength] = _rat(intr.focal_length_mm, 100)
-    e[ExifTags.Base.FocalLengthIn35mmFilm] = intr.focal_length_35mm
+    e[ExifTags.Base.FocalLength] = _rat(intr.focal_length_mm * focal_scale, 100)
+    e[ExifTags.Base.FocalLengthIn35mmFilm] = round(intr.focal_length_35mm * focal_scale)
     # resolution unit 3 = centimetre
     e[ExifTags.Base.FocalPlaneXResolution] = _rat(intr.width_px / (intr.sensor_width_mm / 10), 1000)
     e[ExifTags.Base.FocalPlaneYResolution] = _rat(

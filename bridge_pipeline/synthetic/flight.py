@@ -260,12 +260,13 @@ def plan_survey(
     rng: np.random.Generator,
     *,
     date_index: int = 0,
+    pitch_deg: float = SURVEY_PITCH_DEG,
 ) -> list[Shot]:
     """A mapping flight over the site: two or three lines along the valley (the bridge
-    frame's x axis) at ``SURVEY_HEIGHT_M`` above the banks, camera pitched
-    ``SURVEY_PITCH_DEG`` along the line, forward overlap ``options.overlap``, the lines
-    flown back and forth. For a site with no structure on it (``bridge=False`` in the
-    generator), where there is nothing to fly under."""
+    frame's x axis) at ``SURVEY_HEIGHT_M`` above the banks, camera pitched ``pitch_deg``
+    (default ``SURVEY_PITCH_DEG``; -90 is nadir) along the line, forward overlap
+    ``options.overlap``, the lines flown back and forth. For a site with no structure on
+    it (``bridge=False`` in the generator), where there is nothing to fly under."""
     n = options.n_images
     lines = 2 if n < 24 else 3
     fwd_footprint = SURVEY_HEIGHT_M * intr.height_px / intr.focal_px  # along the line
@@ -279,7 +280,7 @@ def plan_survey(
         y = (k - (lines - 1) / 2) * 0.4 * side_footprint
         sgn = 1.0 if (k + date_index) % 2 == 0 else -1.0
         xs = (np.arange(m) - (m - 1) / 2) * spacing * sgn + phase
-        pitch = math.radians(SURVEY_PITCH_DEG)
+        pitch = math.radians(pitch_deg)
         look = np.array([sgn * math.cos(pitch), 0.0, math.sin(pitch)])
         for x in xs:
             plan.append((f"survey-{k + 1}", np.array([x, y, SURVEY_HEIGHT_M + dz]), look, None))

@@ -62,6 +62,7 @@ from bridge_pipeline.synthetic.defects import (
 )
 from bridge_pipeline.synthetic.exif import build_exif, build_xmp
 from bridge_pipeline.synthetic.flight import (
+    SURVEY_PITCH_DEG,
     FlightOptions,
     GimbalNoise,
     GpsNoise,
@@ -164,6 +165,16 @@ class SynthConfig:
         False: the same site with no structure on it, flown as a mapping survey
         (:func:`~bridge_pipeline.synthetic.flight.plan_survey`) and with no defects: a
         flight that must give "no bridge found", not a record.
+    survey_pitch_deg : float
+        Camera pitch of that survey (-90: nadir only, the mapping flights on which focal
+        length and depth trade off).
+    exif_focal_error : float
+        Relative error of the focal length the camera writes into EXIF (``FocalLength``,
+        ``FocalLengthIn35mmFilm``); the photos are rendered with the true one. 0.05: the
+        EXIF says 5 % longer than the lens is.
+    calibration_in_flight_json : bool
+        False: ``flight.json`` names the camera but gives no intrinsics, as a real upload
+        does; the reconstruction then starts from the EXIF.
     """
 
     bridge_id: str
@@ -191,6 +202,9 @@ class SynthConfig:
     point_density_per_m2: float = 100.0
     start_hour_local: float | None = None
     bridge: bool = True
+    survey_pitch_deg: float = SURVEY_PITCH_DEG
+    exif_focal_error: float = 0.0
+    calibration_in_flight_json: bool = True
 
     def __post_init__(self) -> None:
         validate_bridge_id(self.bridge_id)
@@ -223,6 +237,14 @@ class SynthConfig:
         for name in ("cracks", "pattern_areas", "spalls", "new_cracks_per_date"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0")
+        if not -90.0 <= self.survey_pitch_deg <= -30.0:
+            raise ValueError(
+                f"survey_pitch_deg must be within [-90, -30], got {self.survey_pitch_deg}"
+            )
+        if not -0.5 < self.exif_focal_error < 0.5:
+            raise ValueError(
+                f"exif_focal_error must be within (-0.5, 0.5), got {self.exif_focal_error}"
+            )
         FlightOptions(n_images=self.n_images, overlap=self.overlap, side_standoff_m=self.standoff_m)
 
     def to_dict(self) -> dict[str, Any]:
@@ -233,8 +255,10 @@ class SynthConfig:
     def upload_hash(self, date_index: int) -> str:
         """Hash of everything that determines date ``date_index``'s upload."""
         d = self.to_dict()
-        if d["bridge"]:  # uploads of bridges made before the option keep their hash
-            del d["bridge"]
+        # options added later leave the hash of uploads made without them as it was
+        for key, default in _LATER_OPTIONS.items():
+            if d[key] == default:
+                del d[key]
         d["dates"] = list(self.dates[: date_index + 1])
         d["date_index"] = date_index
         d["generator_version"] = GENERATOR_VERSION
@@ -253,6 +277,14 @@ class SynthConfig:
         return CameraIntrinsics.from_preset(
             CAMERA_PRESETS[self.camera], self.width_px, self.height_px, k1=self.k1
         )
+
+
+_LATER_OPTIONS: dict[str, Any] = {
+    "bridge": True,
+    "survey_pitch_deg": SURVEY_PITCH_DEG,
+    "exif_focal_error": 0.0,
+    "calibration_in_flight_json": True,
+}
 
 
 def sample_config(
@@ -287,7 +319,7 @@ def _build_scene(config: SynthConfig) -> Scene:
 def _plan(config: SynthConfig, scene: Scene, date_index: int) -> list[Shot]:
     args = (scene, config.intrinsics(), config.flight_options, _rng(config.seed, 101, date_index))
     if not config.bridge:  # nothing to fly under: a mapping survey of the site
-        return plan_survey(*args, date_index=date_index)
+        return plan_survey(*args, date_index=date_index, pitch_deg=config.survey_pitch_deg)
     return plan_flight(
         *args,
         date_index=date_index,
@@ -368,6 +400,7 @@ def _render_task(task: dict[str, Any]) -> dict[str, Any]:
         h_error_m=task["h_error_m"],
         exposure_s=exposure_s,
         iso=iso,
+        focal_scale=task["exif_focal_scale"],
     )
     xmp = build_xmp(**task["xmp"])
     buf = io.BytesIO()
@@ -685,6 +718,7 @@ def _tasks(
                     noise_seed=int(r_img.integers(0, 2**63)),
                 ),
                 "preset": preset,
+                "exif_focal_scale": 1.0 + config.exif_focal_error,
                 "capture_local": capture,
                 "gps": (float(llh[0]), float(llh[1]), float(llh[2])),
                 "h_error_m": float(
@@ -919,26 +953,36 @@ def _flight_record(
         "synthetic": True,
         "date": config.dates[k],
         "images": n_images,
-        "camera": {
-            "make": preset.make,
-            "model": preset.model,
-            "camera_model": "SIMPLE_RADIAL",
-            "width": intr.width_px,
-            "height": intr.height_px,
-            "focal_length_px": intr.focal_px,
-            "focal_length_mm": intr.focal_length_mm,
-            "focal_length_35mm": intr.focal_length_35mm,
-            "sensor_width_mm": round(intr.sensor_width_mm, 4),
-            "sensor_height_mm": round(intr.sensor_height_mm, 4),
-            "principal_point_px": [intr.cx_px, intr.cy_px],
-            "params": intr.colmap_params,
-            "distortion_k1": intr.k1,
-        },
+        "camera": _flight_camera(config, intr, preset),
         "gps": {
             "altitude_reference": "WGS 84 ellipsoid",
             "horizontal_sigma_m": config.gps.bias_h_m,
             "vertical_sigma_m": config.gps.bias_v_m,
         },
+    }
+
+
+def _flight_camera(
+    config: SynthConfig, intr: CameraIntrinsics, preset: CameraPreset
+) -> dict[str, Any]:
+    """``flight.json``'s camera block: the calibration, or (``calibration_in_flight_json``
+    False) only what a real upload names: make, model and image size."""
+    named = {"make": preset.make, "model": preset.model}
+    if not config.calibration_in_flight_json:
+        return {**named, "width": intr.width_px, "height": intr.height_px}
+    return {
+        **named,
+        "camera_model": "SIMPLE_RADIAL",
+        "width": intr.width_px,
+        "height": intr.height_px,
+        "focal_length_px": intr.focal_px,
+        "focal_length_mm": intr.focal_length_mm,
+        "focal_length_35mm": intr.focal_length_35mm,
+        "sensor_width_mm": round(intr.sensor_width_mm, 4),
+        "sensor_height_mm": round(intr.sensor_height_mm, 4),
+        "principal_point_px": [intr.cx_px, intr.cy_px],
+        "params": intr.colmap_params,
+        "distortion_k1": intr.k1,
     }
 
 

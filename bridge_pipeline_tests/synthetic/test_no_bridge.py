@@ -4,8 +4,10 @@ bridge of the same seed, flown as a mapping survey, with no defects in its truth
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
+import pytest
 
 from bridge_pipeline.synthetic import SynthConfig
 from bridge_pipeline.synthetic.bridges import build_scene
@@ -42,3 +44,39 @@ def test_a_no_bridge_flight_is_a_survey_over_the_site():
         "6cfcfd6fe445f193a2356e2f8359b2c2f49ec330ede17d3da17306d75620f1ea"
     )
     assert config.upload_hash(0) != with_bridge.upload_hash(0)
+
+
+def test_a_nadir_survey_with_a_wrong_exif_focal_length(tmp_path):
+    from PIL import Image
+
+    from bridge_pipeline.reconstruction.priors import camera_prior
+    from bridge_pipeline.synthetic import generate
+
+    config = SynthConfig(
+        bridge_id="T-ND",
+        dates=("2024-05-02",),
+        seed=3,
+        n_images=6,
+        width_px=320,
+        height_px=240,
+        bridge=False,
+        survey_pitch_deg=-90.0,
+        exif_focal_error=0.05,
+        calibration_in_flight_json=False,
+    )
+    assert all(s.pitch_deg < -84 for s in plan_shots(config))  # nadir, within the jitter
+    # at their defaults the options leave earlier uploads' hashes alone (the literal in
+    # the test above); set, they change it
+    plain = dataclasses.replace(
+        config, survey_pitch_deg=-75.0, exif_focal_error=0.0, calibration_in_flight_json=True
+    )
+    assert config.upload_hash(0) != plain.upload_hash(0)
+    upload = generate(config, tmp_path / "landing", workers=1)[0]
+    flight = json.loads((upload / "flight.json").read_text())
+    assert "params" not in flight["camera"] and flight["camera"]["model"] == "FC6310"
+    truth = json.loads((upload / "_truth" / "truth.json").read_text())
+    photo = next(upload.glob("*.JPG"))
+    prior = camera_prior(photo)
+    assert prior.focal_px == pytest.approx(1.05 * truth["camera"]["focal_length_px"], rel=1e-3)
+    with Image.open(photo) as im:
+        assert im.size == (320, 240)
