@@ -29,3 +29,13 @@ def print_table(rows: list[dict]) -> None:
     print("-+-".join("-" * widths[c] for c in cols))
     for r in rows:
         print(" | ".join(fmt(r.get(c, "")).ljust(widths[c]) for c in cols))
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The same table as Markdown (for docs/)."""
+    cols: list[str] = []
+    for r in rows:
+        cols += [c for c in r if c not in cols]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
+    return "\n".join(lines) + "\n"

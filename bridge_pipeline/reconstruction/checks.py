@@ -56,6 +56,14 @@ class CheckThresholds:
     model folded at two places (30 of 30 registered at 0.23 px, cameras 5.7 m from the
     true ones) by 13.0 m, 9.6 x its 1.35 m noise. A step fails when it is above both
     limits. The limits rest on one folded model: they catch that kind, not every kind.
+    ``warn_focal_deviation``: the self-calibrated focal length against the EXIF/XMP prior;
+    makers' nominal focal lengths are good to a few per cent, so more than 5 % means a
+    wrong prior or a badly determined focal length (on a nadir-only flight focal length
+    and depth trade off).
+    ``warn_height_ratio`` / ``warn_height_difference_m``: camera heights above the
+    reconstructed ground against ``RelativeAltitude``; depths scale with the focal length,
+    so 5 % matches the focal limit; below 1 m the barometer and the ground estimate
+    cannot tell.
     """
 
     error_registered_fraction: float = 0.80
@@ -68,6 +76,9 @@ class CheckThresholds:
     error_gps_track_step_ratio: float = 6.0
     warn_gcp_rms_m: float = 0.10
     warn_tilt_uncertainty_deg: float = 1.0
+    warn_focal_deviation: float = 0.05
+    warn_height_ratio: float = 0.05
+    warn_height_difference_m: float = 1.0
 
 
 def _fmt(x: float | None, unit: str = "m", digits: int = 2) -> str:
@@ -279,6 +290,90 @@ def _check_control_geometry(result: SparseResult, th: CheckThresholds) -> CheckO
     )
 
 
+def _check_focal_prior(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``focal_matches_prior``: the calibrated focal length against the EXIF/XMP prior."""
+    rows = [r for r in result.camera_priors if r.get("focal_deviation") is not None]
+    meta = {"cameras": [dict(r) for r in result.camera_priors]}
+    if not rows:
+        return CheckOutcome(
+            "focal_matches_prior",
+            True,
+            "WARN",
+            "no focal-length prior to compare with (no EXIF focal length, XMP calibration "
+            "or flight.json camera)",
+            meta,
+        )
+    worst = max(rows, key=lambda r: abs(r["focal_deviation"]))
+    dev = float(worst["focal_deviation"])
+    text = (
+        f"calibrated focal length {worst['focal_px']:.1f} px is {100 * dev:+.1f} % from the "
+        f"prior {worst['prior_focal_px']:.1f} px ({worst['prior_detail']})"
+    )
+    if abs(dev) <= th.warn_focal_deviation:
+        return CheckOutcome("focal_matches_prior", True, "WARN", text, meta)
+    fc = result.focal_correction or {}
+    h_ratio = (result.heights or {}).get("ratio")
+    if fc.get("applied"):
+        cause = (
+            "the focal length was set from the camera heights (RelativeAltitude) of this "
+            "nadir-only flight, so the EXIF focal length is probably wrong"
+        )
+    elif h_ratio is not None and abs(h_ratio - 1.0) <= 0.02:
+        cause = (
+            f"the camera heights agree with RelativeAltitude to {100 * abs(h_ratio - 1):.1f} "
+            "%, so the calibrated value is probably right and the EXIF focal length wrong"
+        )
+    elif (fc.get("nadir_fraction") or 0.0) >= 0.9:
+        cause = (
+            "the photos all look straight down, where focal length and depth trade off and "
+            "self-calibration is unreliable: every height and depth in the model may be off "
+            "by the same share"
+        )
+    else:
+        cause = "the EXIF focal length is wrong, or the camera was not calibrated well"
+    return CheckOutcome(
+        "focal_matches_prior",
+        False,
+        "WARN",
+        f"{text}: more than {100 * th.warn_focal_deviation:g} %; {cause}. Give the "
+        "camera's calibration in flight.json, fly some oblique photos, or add GCPs.",
+        meta,
+    )
+
+
+def _check_heights(result: SparseResult, th: CheckThresholds) -> CheckOutcome:
+    """``heights_match_flight``: camera heights above the reconstructed ground against the
+    drone's RelativeAltitude (metres)."""
+    h = result.heights or {}
+    meta = dict(h)
+    if h.get("ratio") is None:
+        return CheckOutcome(
+            "heights_match_flight",
+            True,
+            "WARN",
+            "camera heights not compared: " + (h.get("reason") or "no height record"),
+            meta,
+        )
+    ratio, diff = float(h["ratio"]), float(h["difference_m"])
+    text = (
+        f"{h['n_images']} downward photos sit {h['height_m']:.2f} m above the ground below "
+        f"them (median); their RelativeAltitude says {h['relative_altitude_m']:.2f} m "
+        f"({diff:+.2f} m, ratio {ratio:.3f}; ground heights spread {h['ground_spread_m']:.2f} m)"
+    )
+    if abs(diff) <= th.warn_height_difference_m or abs(ratio - 1.0) <= th.warn_height_ratio:
+        return CheckOutcome("heights_match_flight", True, "WARN", text, meta)
+    return CheckOutcome(
+        "heights_match_flight",
+        False,
+        "WARN",
+        f"{text}: they disagree by more than {100 * th.warn_height_ratio:g} % and "
+        f"{th.warn_height_difference_m:g} m. Either the model's depths are off (a wrong focal "
+        "length scales them; see focal_matches_prior), or the drone took off from ground at "
+        "another height than the ground it photographed (then this check does not apply).",
+        meta,
+    )
+
+
 def assess(
     result: SparseResult, thresholds: CheckThresholds = CheckThresholds()
 ) -> list[CheckOutcome]:
@@ -295,7 +390,10 @@ def assess(
         ``gcp_residual``
         (WARN above 0.10 m RMS),
         ``control_geometry`` (WARN when the control lies so nearly on a line that the
-        roll about it is uncertain by more than 1 deg).
+        roll about it is uncertain by more than 1 deg), ``focal_matches_prior`` (WARN
+        when the calibrated focal length is more than 5 % from the EXIF/XMP prior),
+        ``heights_match_flight`` (WARN when the camera heights above the reconstructed
+        ground and RelativeAltitude differ by more than 5 % and 1 m).
     """
     th = thresholds
     return [
@@ -305,4 +403,6 @@ def assess(
         _check_model_fits_gps(result, th),
         _check_gcp(result, th),
         _check_control_geometry(result, th),
+        _check_focal_prior(result, th),
+        _check_heights(result, th),
     ]

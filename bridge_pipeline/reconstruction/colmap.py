@@ -23,6 +23,7 @@ from PIL import Image
 
 from bridge_pipeline.reconstruction.camera import KnownCamera
 from bridge_pipeline.reconstruction.config import SparseConfig
+from bridge_pipeline.reconstruction.priors import CameraPrior, camera_prior, prior_params
 
 __all__ = [
     "camera_groups",
@@ -107,48 +108,67 @@ def extract_features(
     image_names: Sequence[str],
     config: SparseConfig,
     known_camera: KnownCamera | None,
-) -> int:
-    """SIFT features of ``image_names`` into ``db_path``; returns the number of cameras.
+) -> dict[str, CameraPrior]:
+    """SIFT features of ``image_names`` into ``db_path``; returns each image's camera prior.
 
     Intrinsics are shared per :func:`camera_groups` (``camera_mode="auto"``), by all
     images (``"single"``, or a calibration from ``flight.json``) or by none
-    (``"per_image"``).
+    (``"per_image"``). Each shared camera starts from the prior of its first image
+    (:func:`~.priors.camera_prior`: DJI XMP, EXIF focal length and sensor size); a
+    calibration in ``flight.json`` is its own prior. Per-image cameras start from what
+    COLMAP reads of each image's EXIF.
     """
     reader = pycolmap.ImageReaderOptions()
+    priors: dict[str, CameraPrior] = {}
     if known_camera is not None:
         reader.camera_model = known_camera.model
         reader.camera_params = known_camera.params_string
-        calls = [(list(image_names), pycolmap.CameraMode.SINGLE)]
-    else:
+        calls = [(list(image_names), pycolmap.CameraMode.SINGLE, reader)]
+        cam = known_camera.to_pycolmap()
+        prior = CameraPrior(
+            float(cam.mean_focal_length()),
+            float(cam.principal_point_x),
+            float(cam.principal_point_y),
+            "flight_json",
+            "the calibration in flight.json" + (" (fixed)" if known_camera.fixed else ""),
+        )
+        priors = dict.fromkeys(image_names, prior)
+    elif config.camera_mode == "per_image":
         reader.camera_model = config.camera_model
-        if config.camera_mode == "per_image":
-            calls = [(list(image_names), pycolmap.CameraMode.PER_IMAGE)]
-        elif config.camera_mode == "single":
-            calls = [(list(image_names), pycolmap.CameraMode.SINGLE)]
-        else:
-            calls = [
-                (group, pycolmap.CameraMode.SINGLE)
-                for group in camera_groups(images_dir, image_names)
-            ]
+        calls = [(list(image_names), pycolmap.CameraMode.PER_IMAGE, reader)]
+        priors = {n: camera_prior(images_dir / n) for n in image_names}
+    else:
+        groups = (
+            [list(image_names)]
+            if config.camera_mode == "single"
+            else camera_groups(images_dir, image_names)
+        )
+        calls = []
+        for group in groups:
+            prior = camera_prior(images_dir / group[0])
+            group_reader = pycolmap.ImageReaderOptions()
+            group_reader.camera_model = config.camera_model
+            with Image.open(images_dir / group[0]) as im:
+                params = prior_params(prior, config.camera_model, *im.size)
+            if params is not None:
+                group_reader.camera_params = ",".join(repr(p) for p in params)
+            calls.append((group, pycolmap.CameraMode.SINGLE, group_reader))
+            priors.update(dict.fromkeys(group, prior))
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.max_image_size = int(config.max_image_size_px)
     extraction.num_threads = int(config.num_threads)
     extraction.sift.max_num_features = int(config.max_num_features)
-    for names, mode in calls:
+    for names, mode, options in calls:
         pycolmap.extract_features(
             db_path,
             images_dir,
             image_names=names,
             camera_mode=mode,
-            reader_options=reader,
+            reader_options=options,
             extraction_options=extraction,
             device=_device(),
         )
-    db = pycolmap.Database.open(db_path)
-    try:
-        return db.num_cameras()
-    finally:
-        db.close()
+    return priors
 
 
 def write_position_priors(

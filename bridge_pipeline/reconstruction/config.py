@@ -18,7 +18,9 @@ __all__ = [
 
 # Bumped when a change of code changes the sparse model or its georeference (part of the
 # sparse_reconstruction asset's code version, with the default config's hash).
-CODE_VERSION = "sparse-3"  # 3: the GPS track step in georeference.json (model_fits_gps)
+# 3: the GPS track step in georeference.json (model_fits_gps); 4: cameras start from their
+# EXIF/XMP prior, heights against RelativeAltitude, the nadir-only focal correction
+CODE_VERSION = "sparse-4"
 
 Pairing = Literal["auto", "spatial", "sequential", "exhaustive"]
 Mapper = Literal["incremental", "global"]

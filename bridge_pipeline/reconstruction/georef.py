@@ -28,7 +28,11 @@ import pycolmap
 
 from bridge_pipeline.reconstruction.config import GpsNoiseConfig
 from bridge_pipeline.reconstruction.crs import ProjectedCRS, lonlat_from_crs
-from bridge_pipeline.reconstruction.gpsnoise import GpsCovariance, robust_gls_similarity
+from bridge_pipeline.reconstruction.gpsnoise import (
+    GpsCovariance,
+    gls_tilt_uncertainty_deg,
+    robust_gls_similarity,
+)
 
 __all__ = [
     "ControlFit",
@@ -536,6 +540,14 @@ def fit_control(
     loo = _gcp_loo_errors(ctrl, inliers, all_gcp)
     ctrl_xyz, res = _judging_control(ctrl, sim, inliers)
     spread = principal_spread(ctrl_xyz)
+    tilt = _tilt_uncertainty_deg(res, spread)
+    if refined.gps_covariance is not None and len(gcp_s) < 3 and inliers.sum() >= 3:
+        # GPS errors shared along the flight: the independent estimate above is too small
+        tilt = gls_tilt_uncertainty_deg(
+            gps[inliers],
+            refined.gps_covariance.subset(inliers),
+            sim.apply(cam[inliers]) - gps[inliers],
+        )
     return ControlFit(
         local_from_sfm=sim,
         method=method,
@@ -544,7 +556,7 @@ def fit_control(
         gcp_residuals_local=sim.apply(gcp_s) - gcp_t if m else np.full((m, 3), np.nan),
         gcp_loo_error_m=loo,
         spread_m=spread,
-        tilt_uncertainty_deg=_tilt_uncertainty_deg(res, spread),
+        tilt_uncertainty_deg=tilt,
         message="; ".join(notes),
         gps_covariance=refined.gps_covariance,
     )

@@ -28,6 +28,7 @@ like an outlier.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -39,7 +40,13 @@ from bridge_pipeline.reconstruction.config import GpsNoiseConfig
 
 Fitted = tuple[float, np.ndarray, np.ndarray]  # scale, rotation (3, 3), translation (3,)
 
-__all__ = ["GpsCovariance", "gls_similarity", "robust_gls_similarity", "rotation_about_z"]
+__all__ = [
+    "GpsCovariance",
+    "gls_similarity",
+    "gls_tilt_uncertainty_deg",
+    "robust_gls_similarity",
+    "rotation_about_z",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,3 +199,49 @@ def robust_gls_similarity(
         chol = cov.cholesky(factor)
         fitted = _gls(src, tgt, chol, fitted, yaw_only)
     return fitted, factor
+
+
+def gls_tilt_uncertainty_deg(
+    positions: np.ndarray, cov: GpsCovariance, residuals: np.ndarray | None = None
+) -> float:
+    """How well GPS fixes with errors ``cov`` fix the tilt of a similarity fitted to them
+    (1 sigma of the worse horizontal rotation axis, degrees).
+
+    The covariance of the similarity's 7 parameters is ``(J^T S^-1 J)^-1``, ``J`` the
+    Jacobian of the fixes' positions (``positions``, local metres, in ``cov.rank`` order)
+    with respect to rotation, translation and scale about their centroid, ``S`` each axis'
+    error covariance (random walk plus white noise). Errors shared along the flight tilt a
+    short or straight flight far more than independent noise would: the independent
+    estimate (noise over spread times the square root of the number of fixes) was 10 x too
+    small on a 25-photo close-range scene. When ``residuals`` (the fit's, metres) are
+    larger than ``cov`` expects, the uncertainty grows by their ratio (never shrinks).
+    """
+    q = np.asarray(positions, dtype=float)
+    n = len(q)
+    if n < 3:
+        return 90.0
+    q = q - q.mean(axis=0)
+    # d position / d (omega_x, omega_y, omega_z, t_x, t_y, t_z, s), per axis
+    jac = np.zeros((3, n, 7))
+    jac[0, :, 1], jac[0, :, 2] = q[:, 2], -q[:, 1]  # (omega x q)_x = wy qz - wz qy
+    jac[1, :, 0], jac[1, :, 2] = -q[:, 2], q[:, 0]  # (omega x q)_y = wz qx - wx qz
+    jac[2, :, 0], jac[2, :, 1] = q[:, 1], -q[:, 0]  # (omega x q)_z = wx qy - wy qx
+    for a in range(3):
+        jac[a, :, 3 + a] = 1.0
+        jac[a, :, 6] = q[:, a]
+    info = np.zeros((7, 7))
+    chi2 = 0.0
+    for a, chol in enumerate(cov.cholesky()):
+        w = solve_triangular(chol, jac[a], lower=True)
+        info += w.T @ w
+        if residuals is not None:
+            r = solve_triangular(chol, np.asarray(residuals, dtype=float)[:, a], lower=True)
+            chi2 += float(r @ r)
+    try:
+        tilt_cov = np.linalg.inv(info)[:2, :2]
+    except np.linalg.LinAlgError:
+        return 90.0
+    sigma = float(np.sqrt(max(np.linalg.eigvalsh(tilt_cov).max(), 0.0)))
+    if residuals is not None and 3 * n > 7:
+        sigma *= math.sqrt(max(1.0, chi2 / (3 * n - 7)))
+    return float(min(90.0, math.degrees(sigma)))

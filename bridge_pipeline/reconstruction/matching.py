@@ -20,6 +20,7 @@ from bridge_pipeline.reconstruction import colmap
 from bridge_pipeline.reconstruction.camera import KnownCamera
 from bridge_pipeline.reconstruction.config import SparseConfig
 from bridge_pipeline.reconstruction.errors import ReconstructionError
+from bridge_pipeline.reconstruction.priors import CameraPrior
 
 __all__ = ["Matches", "extract_and_match"]
 
@@ -39,11 +40,14 @@ class Matches:
         Image name to ``keypoints`` and ``verified_pairs`` (pairs with enough inliers).
     n_pairs : int
         Verified image pairs.
+    priors : dict
+        Image name to the prior of its camera (:class:`~.priors.CameraPrior`).
     """
 
     pairing: str
     stats: dict[str, dict[str, int]]
     n_pairs: int
+    priors: dict[str, CameraPrior] = dataclasses.field(default_factory=dict)
 
 
 def extract_and_match(
@@ -80,7 +84,7 @@ def extract_and_match(
     )
     t = time.perf_counter()
     with colmap.colmap_log(log_path):
-        colmap.extract_features(db_path, images_dir, names, config, known)
+        priors = colmap.extract_features(db_path, images_dir, names, config, known)
     timings["features_s"] = time.perf_counter() - t
     colmap.write_position_priors(db_path, gps_local, config.gps_sigma_m)
     t = time.perf_counter()
@@ -99,7 +103,7 @@ def extract_and_match(
             "do not overlap, or show no texture. Check that neighbouring images overlap by "
             f">= 60 % and are sharp."
         )
-    return Matches(pairing, stats, n_pairs)
+    return Matches(pairing, stats, n_pairs, priors)
 
 
 def _pairs_without_gps(

@@ -50,9 +50,11 @@ import pandas as pd
 from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, SparseConfig
 from bridge_pipeline.reconstruction.georeferencing import NOT_GEOREFERENCED, georeference_model
+from bridge_pipeline.reconstruction.heights import HeightComparison, compare_heights
 from bridge_pipeline.reconstruction.inputs import capture_order, checked_names, read_inputs
 from bridge_pipeline.reconstruction.mapping import map_model
 from bridge_pipeline.reconstruction.matching import extract_and_match
+from bridge_pipeline.reconstruction.refocus import plan_focal_correction, write_camera
 from bridge_pipeline.reconstruction.result import LeftOutImage, SparseResult, read_sparse_result
 from bridge_pipeline.reconstruction.writing import sparse_result, write_outputs, write_summary
 
@@ -138,8 +140,12 @@ def run_sparse(
     mapped = map_model(
         out, images_dir, names, matches, config, known=known, log_path=log_path, timings=timings
     )
+    geo = georeference_model(mapped.rec, inputs, gps, config, timings=timings)
+    mapped, geo, heights, correction = _heights_and_focal(
+        out, images_dir, names, matches, mapped, geo, inputs, gps, config,
+        known=known, log_path=log_path, timings=timings,
+    )  # fmt: skip
     rec = mapped.rec
-    geo = georeference_model(rec, inputs, gps, config, timings=timings)
     write_outputs(out, rec, names, inputs, geo)
     timings["total_s"] = time.perf_counter() - t_start
     # CPU seconds of all threads: a cost figure that a busy shared machine does not inflate
@@ -155,6 +161,8 @@ def run_sparse(
         known=known,
         log_path=log_path,
         timings=timings,
+        heights=heights,
+        focal_correction=correction,
     )
     write_summary(out, result)
     georef = geo.georef
@@ -168,3 +176,47 @@ def run_sparse(
         else "NOT georeferenced",
     )
     return result
+
+
+def _heights_and_focal(
+    out, images_dir, names, matches, mapped, geo, inputs, gps, config, *, known, log_path,
+    timings,
+):  # fmt: skip
+    """Camera heights against RelativeAltitude and, on a nadir-only flight whose heights
+    disagree, the model mapped again with the focal length they give (:mod:`.refocus`);
+    ``timings`` gets ``focal_correction_s`` then."""
+    relative_altitude = _relative_altitudes(gps)
+    heights = _heights(mapped.rec, geo, relative_altitude)
+    correction = plan_focal_correction(mapped.rec, heights, known)
+    if correction.applied:
+        # map again from the same matches with the corrected focal length held fixed
+        t = time.perf_counter()
+        write_camera(out.database, correction.camera)
+        mapped = map_model(
+            out,
+            images_dir,
+            names,
+            matches,
+            config,
+            known=correction.camera,
+            log_path=log_path,
+            timings={},
+        )
+        geo = georeference_model(mapped.rec, inputs, gps, config, timings={})
+        heights = _heights(mapped.rec, geo, relative_altitude)
+        timings["focal_correction_s"] = time.perf_counter() - t
+    return mapped, geo, heights, correction
+
+
+def _relative_altitudes(catalogue: pd.DataFrame | None) -> dict[str, float]:
+    """Image name to DJI ``RelativeAltitude`` (metres above take-off), where recorded."""
+    if catalogue is None or "relative_altitude_m" not in catalogue.columns:
+        return {}
+    rel = catalogue.set_index("file")["relative_altitude_m"].astype(float).dropna()
+    return {str(k): float(v) for k, v in rel.items()}
+
+
+def _heights(rec, geo, relative_altitude: dict[str, float]) -> HeightComparison:
+    if not geo.georef.georeferenced:
+        return HeightComparison(0, reason="the model is not georeferenced")
+    return compare_heights(rec, relative_altitude)

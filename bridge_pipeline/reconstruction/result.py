@@ -44,6 +44,10 @@ class SparseResult:
     before, metres), ``gps_track_step_at`` the first image after it and
     ``gps_track_noise_m`` the median change of the residual between consecutive fixes
     (:func:`~bridge_pipeline.reconstruction.georef.gps_track_step`).
+    ``camera_priors``: per camera its EXIF/XMP prior and the calibrated focal length
+    (:func:`~.writing.camera_prior_report`); ``heights``: camera heights against
+    ``RelativeAltitude`` (:class:`~.heights.HeightComparison`); ``focal_correction``: the
+    nadir-only treatment (:class:`~.refocus.FocalCorrection`).
     """
 
     n_images: int
@@ -82,6 +86,9 @@ class SparseResult:
     gps_track_step_m: float | None = None
     gps_track_step_at: str | None = None
     gps_track_noise_m: float | None = None
+    camera_priors: tuple[dict[str, Any], ...] = ()
+    heights: dict[str, Any] | None = None
+    focal_correction: dict[str, Any] | None = None
 
     @property
     def registered_fraction(self) -> float:
@@ -103,6 +110,7 @@ class SparseResult:
         kw["left_out"] = tuple(LeftOutImage(**x) for x in kw.get("left_out", ()))
         kw["model_sizes"] = tuple(kw.get("model_sizes", ()))
         kw["cameras"] = tuple(kw.get("cameras", ()))
+        kw["camera_priors"] = tuple(kw.get("camera_priors", ()))
         if kw.get("control_spread_m") is not None:
             kw["control_spread_m"] = tuple(kw["control_spread_m"])
         return cls(**kw)

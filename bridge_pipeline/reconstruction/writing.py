@@ -23,10 +23,13 @@ from bridge_pipeline.reconstruction.config import SparseConfig
 from bridge_pipeline.reconstruction.gcps import TriangulatedGCP
 from bridge_pipeline.reconstruction.georef import ControlFit, Georeference
 from bridge_pipeline.reconstruction.georeferencing import GeoreferencedModel
+from bridge_pipeline.reconstruction.heights import HeightComparison
 from bridge_pipeline.reconstruction.inputs import SparseInputs
 from bridge_pipeline.reconstruction.mapping import MappedModel
 from bridge_pipeline.reconstruction.matching import Matches
 from bridge_pipeline.reconstruction.plot import plot_positions
+from bridge_pipeline.reconstruction.priors import CameraPrior
+from bridge_pipeline.reconstruction.refocus import FocalCorrection
 from bridge_pipeline.reconstruction.result import SparseResult
 
 __all__ = ["sparse_result", "write_outputs", "write_summary"]
@@ -72,6 +75,8 @@ def sparse_result(
     known: KnownCamera | None,
     log_path: Path,
     timings: Mapping[str, float],
+    heights: HeightComparison | None = None,
+    focal_correction: FocalCorrection | None = None,
 ) -> SparseResult:
     """The run's :class:`SparseResult` (counts, quality figures, timings rounded to ms)."""
     rec, georef = mapped.rec, geo.georef
@@ -113,7 +118,37 @@ def sparse_result(
         gps_track_step_m=gps_rep.get("track_step_m"),
         gps_track_step_at=gps_rep.get("track_step_at"),
         gps_track_noise_m=gps_rep.get("track_noise_m"),
+        camera_priors=camera_prior_report(rec, matches.priors),
+        heights=heights.to_dict() if heights is not None else None,
+        focal_correction=focal_correction.to_dict() if focal_correction is not None else None,
     )
+
+
+def camera_prior_report(
+    rec: pycolmap.Reconstruction, priors: Mapping[str, CameraPrior]
+) -> tuple[dict[str, Any], ...]:
+    """Per camera of the model: its prior (:mod:`.priors`), the focal length bundle
+    adjustment gave it and how far apart they are (``focal_deviation``, a fraction)."""
+    first: dict[int, str] = {}
+    for image_id in rec.reg_image_ids():
+        image = rec.image(image_id)
+        first.setdefault(image.camera_id, image.name)
+    out = []
+    for camera_id, name in sorted(first.items()):
+        prior = priors.get(name)
+        focal = float(rec.camera(camera_id).mean_focal_length())
+        row: dict[str, Any] = {"camera_id": int(camera_id), "focal_px": round(focal, 2)}
+        if prior is not None:
+            row |= {
+                "prior_focal_px": None if prior.focal_px is None else round(prior.focal_px, 2),
+                "prior_source": prior.source,
+                "prior_detail": prior.detail,
+                "focal_deviation": (
+                    None if prior.focal_px is None else round(focal / prior.focal_px - 1.0, 5)
+                ),
+            }
+        out.append(row)
+    return tuple(out)
 
 
 def write_summary(out: SparseLayout, result: SparseResult) -> None:

@@ -20,6 +20,8 @@ def test_good_flight_passes_everything():
         "model_fits_gps",
         "gcp_residual",
         "control_geometry",
+        "focal_matches_prior",
+        "heights_match_flight",
     }
     assert all(c.passed for c in checks.values()), [c.description for c in checks.values()]
 
@@ -140,3 +142,88 @@ def test_a_model_displaced_along_its_own_gps_track_is_a_blocking_error(step, noi
     if not passed:
         assert "folded" in c.description and "DJI_0009.JPG" in c.description
         assert "GCPs" in c.description  # what to do about it
+
+
+def _prior_row(focal, prior, source="exif_focal_plane"):
+    return {
+        "camera_id": 1,
+        "focal_px": focal,
+        "prior_focal_px": prior,
+        "prior_source": source,
+        "prior_detail": "EXIF FocalLength 3.61 mm x FocalPlaneXResolution",
+        "focal_deviation": focal / prior - 1.0,
+    }
+
+
+@pytest.mark.parametrize(
+    "focal, passed", [(2340.0, True), (2450.0, True), (2460.0, False), (2786.0, False)]
+)
+def test_a_focal_length_far_from_the_exif_prior_is_flagged(focal, passed):
+    c = by_name(make_result(camera_priors=(_prior_row(focal, 2340.0),)))["focal_matches_prior"]
+    assert c.passed is passed and c.severity == "WARN"
+    assert "2340.0 px" in c.description
+    if not passed:
+        assert "flight.json" in c.description  # what to do about it
+
+
+def test_the_focal_warning_names_the_nadir_trade_off():
+    c = by_name(
+        make_result(
+            camera_priors=(_prior_row(2786.0, 2340.0),),
+            focal_correction={"applied": False, "nadir_fraction": 1.0, "reason": "no record"},
+        )
+    )["focal_matches_prior"]
+    assert not c.passed and "trade off" in c.description
+
+
+def test_no_prior_is_no_failure():
+    row = {
+        "camera_id": 1,
+        "focal_px": 1200.0,
+        "prior_focal_px": None,
+        "prior_source": "none",
+        "prior_detail": "no focal length in EXIF or XMP",
+        "focal_deviation": None,
+    }
+    c = by_name(make_result(camera_priors=(row,)))["focal_matches_prior"]
+    assert c.passed and "no focal-length prior" in c.description
+
+
+def _heights(height, rel):
+    return {
+        "n_images": 12,
+        "height_m": height,
+        "relative_altitude_m": rel,
+        "ratio": rel / height,
+        "difference_m": height - rel,
+        "ground_spread_m": 0.4,
+        "reason": "",
+    }
+
+
+@pytest.mark.parametrize(
+    "height, rel, passed",
+    [
+        (40.2, 40.0, True),
+        (40.9, 40.0, True),
+        (42.0, 40.0, True),
+        (46.0, 40.0, False),
+        (19.0, 20.0, True),
+        (6.0, 4.0, False),
+    ],
+)
+def test_heights_are_compared_with_relative_altitude(height, rel, passed):
+    c = by_name(make_result(heights=_heights(height, rel)))["heights_match_flight"]
+    assert c.passed is passed and c.severity == "WARN"
+    if not passed:
+        assert "focal" in c.description and "took off" in c.description
+
+
+def test_heights_not_compared_say_why():
+    c = by_name(
+        make_result(
+            heights={"n_images": 0, "ratio": None, "reason": "the photos carry no RelativeAltitude"}
+        )
+    )
+    assert c["heights_match_flight"].passed
+    assert "RelativeAltitude" in c["heights_match_flight"].description

@@ -26,6 +26,7 @@ _SCRIPT = textwrap.dedent(
     from pathlib import Path
 
     import numpy as np
+    import pycolmap
     from PIL import Image
 
     from bridge_pipeline.reconstruction import colmap
@@ -41,7 +42,10 @@ _SCRIPT = textwrap.dedent(
         Image.fromarray(pixels).save(images / f"{i}.png")
         names.append(f"{i}.png")
     config = SparseConfig(num_threads=1)
-    print("cameras", colmap.extract_features(work / "database.db", images, names, config, None))
+    colmap.extract_features(work / "database.db", images, names, config, None)
+    db = pycolmap.Database.open(work / "database.db")
+    print("cameras", db.num_cameras())
+    db.close()
     """
 )
 

@@ -142,3 +142,37 @@ def test_capture_order_uses_capture_times_else_file_names():
     assert by == "file name"
     assert order == {"a.jpg": 0, "b.jpg": 1, "c.jpg": 2}
     assert capture_order(names, None)[1] == "file name"
+
+
+def test_tilt_uncertainty_under_shared_gps_errors_matches_their_spread():
+    """25 photos around a 20 m scene, GPS errors that wander along the flight: the GLS
+    estimate of the tilt's spread agrees with the tilt of 200 fits to drawn errors, and
+    says the tilt is not fixed to 1 deg (the independent estimate said it was)."""
+    import math
+
+    from bridge_pipeline.reconstruction.config import GpsNoiseConfig
+    from bridge_pipeline.reconstruction.gpsnoise import (
+        GpsCovariance,
+        gls_similarity,
+        gls_tilt_uncertainty_deg,
+    )
+
+    rng = np.random.default_rng(5)
+    a = np.linspace(0, 1.5 * np.pi, 25)
+    cams = np.c_[10 * np.cos(a), 10 * np.sin(a), np.full(25, 5.0)]
+    cov = GpsCovariance.for_flight(np.arange(1, 26), GpsNoiseConfig())
+    chol = cov.cholesky()
+    tilt_x = []
+    for _ in range(200):
+        err = np.stack([chol[k] @ rng.normal(size=25) for k in range(3)], axis=1)
+        _, rot, _ = gls_similarity(cams, cams + err, cov, (1.0, np.eye(3), np.zeros(3)))
+        tilt_x.append(math.degrees(math.atan2(rot[2, 1], rot[2, 2])))
+        tilt_x.append(math.degrees(math.atan2(-rot[2, 0], rot[2, 2])))
+    drawn = float(np.std(tilt_x))
+    predicted = gls_tilt_uncertainty_deg(cams, cov)
+    assert predicted > 1.0
+    assert 0.8 * drawn < predicted < 1.5 * drawn, (predicted, drawn)
+    # residuals twice the model's noise double it; smaller ones do not shrink it
+    err = np.stack([chol[k] @ rng.normal(size=25) for k in range(3)], axis=1)
+    assert gls_tilt_uncertainty_deg(cams, cov, 0.01 * err) == pytest.approx(predicted)
+    assert gls_tilt_uncertainty_deg(cams, cov, 20 * err) > 5 * predicted

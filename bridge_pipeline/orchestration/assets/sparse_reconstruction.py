@@ -76,6 +76,20 @@ _CHECKS = {
         "model's roll to 1 deg; a failure means the model may be tilted about that line, so "
         "the defects' positions in the record may be off away from it.",
     ),
+    "focal_matches_prior": (
+        False,
+        "Whether the self-calibrated focal length is within 5 % of the camera's prior (DJI "
+        "XMP calibration, EXIF focal length and sensor size, or flight.json); a failure "
+        "means a wrong EXIF value or a focal length the flight could not determine, which "
+        "scales every depth and height in the model.",
+    ),
+    "heights_match_flight": (
+        False,
+        "Whether the cameras' heights above the reconstructed ground agree with the "
+        "drone's RelativeAltitude (within 5 % or 1 m) for the photos that look down; a "
+        "failure means the model's heights and depths are off (a wrong focal length), or "
+        "the drone took off from ground at another height.",
+    ),
 }
 
 
