@@ -41,7 +41,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.benchtable import Rows, fmt, print_table  # noqa: E402
+from bench.benchtable import Rows, markdown_table, print_table  # noqa: E402
 
 # name -> (bridge id, SynthConfig options). "sample" is the bundled demo flight; the others
 # are seeds no default was tuned on, one per family.
@@ -165,15 +165,6 @@ def _passes(row: dict) -> list[str]:
     return missed
 
 
-def markdown(rows: list[dict]) -> str:
-    cols: list[str] = []
-    for r in rows:
-        cols += [c for c in r if c not in cols]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--flights", default=",".join(FLIGHTS), help="comma-separated names")
@@ -208,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {r['flight']} {r['date']}: " + ("meets every floor" if not missed
               else "below " + ", ".join(missed)))  # fmt: skip
     if args.markdown:
-        args.markdown.write_text(markdown(rows), encoding="utf-8")
+        args.markdown.write_text(markdown_table(rows), encoding="utf-8")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1, default=str), encoding="utf-8")
     return 0

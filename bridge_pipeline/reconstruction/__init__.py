@@ -6,7 +6,12 @@ See ``docs/reconstruction.md``.
 """
 
 from bridge_pipeline.reconstruction.camera import KnownCamera, camera_from_flight
-from bridge_pipeline.reconstruction.checks import CheckOutcome, CheckThresholds, assess
+from bridge_pipeline.reconstruction.checks import (
+    CheckOutcome,
+    CheckThresholds,
+    assess,
+    assess_record_tilt,
+)
 from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, SparseConfig
 from bridge_pipeline.reconstruction.crs import ProjectedCRS, choose_crs, utm_epsg, wgs84_to_crs
 from bridge_pipeline.reconstruction.errors import ReconstructionError
@@ -43,6 +48,7 @@ __all__ = [
     "SparseResult",
     "TriangulatedGCP",
     "assess",
+    "assess_record_tilt",
     "camera_from_flight",
     "choose_crs",
     "fit_control",

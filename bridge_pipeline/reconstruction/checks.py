@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from bridge_pipeline.reconstruction.pipeline import SparseResult
 
-__all__ = ["CheckOutcome", "CheckThresholds", "assess"]
+__all__ = ["CheckOutcome", "CheckThresholds", "assess", "assess_record_tilt"]
 
 Severity = Literal["ERROR", "WARN"]
 
@@ -406,3 +406,46 @@ def assess(
         _check_focal_prior(result, th),
         _check_heights(result, th),
     ]
+
+
+def assess_record_tilt(
+    result: SparseResult, thresholds: CheckThresholds = CheckThresholds()
+) -> CheckOutcome:
+    """``record_tilt_known``: whether the model's vertical is fixed well enough for a
+    damage record (ERROR above ``warn_tilt_uncertainty_deg``, 1 deg).
+
+    The cloud can be used tilted (it is flagged by ``control_geometry``), but the record
+    cannot: element faces, heights, "soffit" and "pier" and every defect's place on them
+    follow the vertical. Gimbal angles, GCPs or control spread over the site fix it."""
+    tilt = result.tilt_uncertainty_deg
+    limit = thresholds.warn_tilt_uncertainty_deg
+    lev = result.levelling or {}
+    meta = {
+        "tilt_uncertainty_deg": tilt,
+        "limit_deg": limit,
+        "levelled_with_gimbal": bool(lev.get("applied")),
+        "gcps_used": result.gcp_n_used,
+    }
+    if not result.georeferenced or tilt is None:
+        return CheckOutcome(
+            "record_tilt_known", True, "ERROR", "no georeference: judged by the sparse checks", meta
+        )
+    text = f"the model's vertical is uncertain by {tilt:.2f} deg (1 sigma)"
+    if tilt <= limit:
+        return CheckOutcome("record_tilt_known", True, "ERROR", text, meta)
+    why = (
+        "the photos carry no gimbal angles to level it with"
+        if not lev.get("n_images")
+        else f"levelling with the gimbal did not fix it ({lev.get('reason') or 'too uncertain'})"
+    )
+    return CheckOutcome(
+        "record_tilt_known",
+        False,
+        "ERROR",
+        f"{text}: more than {limit:g} deg, and {why}; the GPS alone cannot fix the tilt of "
+        f"a flight this short or straight. The cloud is kept; the damage record (elements, "
+        "defects in 3-D, cubes, exports) is not made, since every face and height in it "
+        "would lean. Add GCPs (gcps.csv) or fly with a gimbal that records its angles, "
+        "then run the inspection again.",
+        meta,
+    )

@@ -204,7 +204,11 @@ class SparseConfig(HashedConfig):
         Preset name, recorded with the artefact.
     max_image_size_px : int
         Images are downscaled so that their longer side is at most this before SIFT
-        extraction (keypoints are scaled back to full-resolution pixels).
+        extraction (keypoints are scaled back to full-resolution pixels). 1600 (a 12 MP
+        photo at 0.4 of its size, between ODM's feature-quality "high", 1/2, and
+        "medium", 1/4): on the three real sets of ``bench/bench_features.py`` camera
+        accuracy did not change from 1024 to 3200 px while the stage's CPU time per photo
+        grew 2.2 x from 1600 to 3200 (see docs/reconstruction.md, "Feature size").
     max_num_features : int
         SIFT features kept per image.
     pairing : {"auto", "spatial", "sequential", "exhaustive"}
@@ -287,7 +291,7 @@ class SparseConfig(HashedConfig):
     """
 
     name: str = "default"
-    max_image_size_px: int = 3200
+    max_image_size_px: int = 1600
     max_num_features: int = 8192
     pairing: Pairing = "auto"
     min_gps_fraction: float = 0.5
@@ -356,10 +360,12 @@ class SparseConfig(HashedConfig):
 
 
 SPARSE_PRESETS: dict[str, SparseConfig] = {
-    # COLMAP's feature and mapper defaults, GPS-proximity pairing.
+    # COLMAP's feature and mapper defaults (but 1600 px), GPS-proximity pairing.
     "default": SparseConfig(),
-    # For previews and CI: smaller images, fewer features.
+    # For previews and CI: fewer features.
     "fast": SparseConfig(name="fast", max_image_size_px=1600, max_num_features=4096),
+    # SIFT on 3200 px (the default until bench_features measured it): 2.2 x the CPU.
+    "full": SparseConfig(name="full", max_image_size_px=3200),
     # Global SfM (GLOMAP) from the start (the fallback that registered all of OpenSfM lund).
     "global": SparseConfig(name="global", mapper="global"),
 }

@@ -227,3 +227,23 @@ def test_heights_not_compared_say_why():
     )
     assert c["heights_match_flight"].passed
     assert "RelativeAltitude" in c["heights_match_flight"].description
+
+
+@pytest.mark.parametrize(
+    "tilt, levelling, passed",
+    [
+        (0.3, {"applied": True, "n_images": 30}, True),
+        (1.0, None, True),
+        (2.8, None, False),  # a short flight with no gimbal angles
+        (2.8, {"applied": False, "n_images": 30, "reason": "gimbal angles disagree"}, False),
+    ],
+)
+def test_a_model_whose_tilt_is_unknown_gets_no_record(tilt, levelling, passed):
+    from bridge_pipeline.reconstruction import assess_record_tilt
+
+    c = assess_record_tilt(make_result(tilt_uncertainty_deg=tilt, levelling=levelling))
+    assert c.name == "record_tilt_known" and c.severity == "ERROR" and c.passed is passed
+    if not passed:
+        assert "cloud is kept" in c.description and "GCPs" in c.description
+        assert ("no gimbal angles" in c.description) is (levelling is None)
+    assert assess_record_tilt(make_result(georeferenced=False, tilt_uncertainty_deg=None)).passed

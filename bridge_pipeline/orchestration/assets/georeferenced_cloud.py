@@ -6,7 +6,16 @@ CRS). It takes the dense stage's settings (the cleaning ones), and has its own c
 version over them.
 """
 
-from dagster import AssetExecutionContext, Failure, MaterializeResult, MetadataValue, asset
+from dagster import (
+    AssetCheckResult,
+    AssetCheckSeverity,
+    AssetCheckSpec,
+    AssetExecutionContext,
+    Failure,
+    MaterializeResult,
+    MetadataValue,
+    asset,
+)
 
 from bridge_pipeline.core.layout import CloudLayout
 from bridge_pipeline.dense import DenseError, clean_cloud
@@ -20,6 +29,14 @@ from bridge_pipeline.orchestration.metadata import image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
+from bridge_pipeline.reconstruction import assess_record_tilt, read_sparse_result
+
+_RECORD_TILT = (
+    "Whether the model's vertical is fixed to 1 deg (by the gimbal's angles, GCPs or GPS "
+    "spread over the site); a failure keeps the cloud but stops the damage record "
+    "(elements, defects in 3-D, cubes, exports) for this inspection, since every face and "
+    "height in it would lean."
+)
 
 
 @asset(
@@ -29,6 +46,11 @@ from bridge_pipeline.orchestration.versions import code_version
     code_version=code_version("georeferenced_cloud"),
     group_name="reconstruction",
     kinds={"las", "ply"},
+    check_specs=[
+        AssetCheckSpec(
+            "record_tilt_known", asset=CloudLayout.stage, blocking=True, description=_RECORD_TILT
+        )
+    ],
     description="The fused cloud cleaned (density, distance, statistical and ground "
     "filters): a PLY in the model frame and a LAS 1.4 file in the projected CRS.",
 )
@@ -43,6 +65,14 @@ def georeferenced_cloud(
     except DenseError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     cloud = lay.cloud
+    tilt = assess_record_tilt(read_sparse_result(lay.sparse))
+    check = AssetCheckResult(
+        check_name=tilt.name,
+        passed=tilt.passed,
+        severity=AssetCheckSeverity.ERROR,
+        description=tilt.description,
+        metadata=tilt.metadata,
+    )
     if result.message:
         context.log.warning(result.message)
     renders = {
@@ -69,5 +99,6 @@ def georeferenced_cloud(
             else "not written (not georeferenced)",
             **({"note": result.message} if result.message else {}),
             **renders,
-        }
+        },
+        check_results=[check],
     )
