@@ -39,6 +39,7 @@ the result (the stage's checks turn this into a blocking error).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -49,6 +50,7 @@ import pandas as pd
 
 from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, SparseConfig
+from bridge_pipeline.reconstruction.errors import ReconstructionError
 from bridge_pipeline.reconstruction.georeferencing import NOT_GEOREFERENCED, georeference_model
 from bridge_pipeline.reconstruction.heights import HeightComparison, compare_heights
 from bridge_pipeline.reconstruction.inputs import capture_order, checked_names, read_inputs
@@ -188,11 +190,13 @@ def _heights_and_focal(
     relative_altitude = _relative_altitudes(gps)
     heights = _heights(mapped.rec, geo, relative_altitude)
     correction = plan_focal_correction(mapped.rec, heights, known)
-    if correction.applied:
-        # map again from the same matches with the corrected focal length held fixed
-        t = time.perf_counter()
-        write_camera(out.database, correction.camera)
-        mapped = map_model(
+    if not correction.applied:
+        return mapped, geo, heights, correction
+    # map again from the same matches with the corrected focal length held fixed
+    t = time.perf_counter()
+    write_camera(out.database, correction.camera)
+    try:
+        remapped = map_model(
             out,
             images_dir,
             names,
@@ -202,10 +206,23 @@ def _heights_and_focal(
             log_path=log_path,
             timings={},
         )
-        geo = georeference_model(mapped.rec, inputs, gps, config, timings={})
-        heights = _heights(mapped.rec, geo, relative_altitude)
-        timings["focal_correction_s"] = time.perf_counter() - t
-    return mapped, geo, heights, correction
+    except ReconstructionError as exc:  # keep the self-calibrated model
+        log.warning("sparse: mapping with the corrected focal length failed: %s", exc)
+        return (
+            mapped,
+            geo,
+            heights,
+            dataclasses.replace(
+                correction,
+                applied=False,
+                reason=f"{correction.reason}; but mapping with it failed ({exc}), so the "
+                "self-calibrated model is kept",
+            ),
+        )
+    geo = georeference_model(remapped.rec, inputs, gps, config, timings={})
+    heights = _heights(remapped.rec, geo, relative_altitude)
+    timings["focal_correction_s"] = time.perf_counter() - t
+    return remapped, geo, heights, correction
 
 
 def _relative_altitudes(catalogue: pd.DataFrame | None) -> dict[str, float]:
