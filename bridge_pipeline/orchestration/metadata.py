@@ -6,10 +6,10 @@ import base64
 import io
 from pathlib import Path
 
-from dagster import MetadataValue
+from dagster import AssetCheckResult, AssetCheckSeverity, MetadataValue
 from PIL import Image
 
-__all__ = ["image_md", "path_md"]
+__all__ = ["check_result", "image_md", "path_md"]
 
 
 def image_md(path: Path, *, max_px: int = 640, title: str = "") -> MetadataValue:
@@ -25,3 +25,17 @@ def image_md(path: Path, *, max_px: int = 640, title: str = "") -> MetadataValue
 
 def path_md(path: Path) -> MetadataValue:
     return MetadataValue.path(str(path))
+
+
+def check_result(outcome) -> AssetCheckResult:
+    """A domain check (``name, passed, severity "ERROR"/"WARN", description, metadata``,
+    e.g. :class:`~bridge_pipeline.reconstruction.CheckOutcome`) as Dagster's result."""
+    return AssetCheckResult(
+        check_name=outcome.name,
+        passed=outcome.passed,
+        severity=AssetCheckSeverity.ERROR
+        if outcome.severity == "ERROR"
+        else AssetCheckSeverity.WARN,
+        description=outcome.description,
+        metadata=outcome.metadata,
+    )

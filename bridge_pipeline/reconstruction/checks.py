@@ -6,6 +6,7 @@ import dataclasses
 from typing import Any, Literal
 
 from bridge_pipeline.reconstruction.pipeline import SparseResult
+from bridge_pipeline.reconstruction.refocus import MIN_NADIR_FRACTION
 
 __all__ = ["CheckOutcome", "CheckThresholds", "assess", "assess_record_tilt"]
 
@@ -323,7 +324,7 @@ def _check_focal_prior(result: SparseResult, th: CheckThresholds) -> CheckOutcom
             f"the camera heights agree with RelativeAltitude to {100 * abs(h_ratio - 1):.1f} "
             "%, so the calibrated value is probably right and the EXIF focal length wrong"
         )
-    elif (fc.get("nadir_fraction") or 0.0) >= 0.9:
+    elif (fc.get("nadir_fraction") or 0.0) >= MIN_NADIR_FRACTION:
         cause = (
             "the photos all look straight down, where focal length and depth trade off and "
             "self-calibration is unreliable: every height and depth in the model may be off "

@@ -33,6 +33,7 @@ __all__ = [
     "map_images",
     "match_images",
     "pair_statistics",
+    "write_camera",
     "write_position_priors",
 ]
 
@@ -148,8 +149,7 @@ def extract_features(
             prior = camera_prior(images_dir / group[0])
             group_reader = pycolmap.ImageReaderOptions()
             group_reader.camera_model = config.camera_model
-            with Image.open(images_dir / group[0]) as im:
-                params = prior_params(prior, config.camera_model, *im.size)
+            params = prior_params(prior, config.camera_model)
             if params is not None:
                 group_reader.camera_params = ",".join(repr(p) for p in params)
             calls.append((group, pycolmap.CameraMode.SINGLE, group_reader))
@@ -169,6 +169,17 @@ def extract_features(
             device=_device(),
         )
     return priors
+
+
+def write_camera(db_path: Path, camera: KnownCamera) -> None:
+    """Give every camera of the database ``camera``'s parameters (one-camera models)."""
+    db = pycolmap.Database.open(db_path)
+    try:
+        for cam in db.read_all_cameras():
+            cam.params = list(camera.params)
+            db.update_camera(cam)
+    finally:
+        db.close()
 
 
 def write_position_priors(

@@ -540,14 +540,15 @@ def fit_control(
     loo = _gcp_loo_errors(ctrl, inliers, all_gcp)
     ctrl_xyz, res = _judging_control(ctrl, sim, inliers)
     spread = principal_spread(ctrl_xyz)
-    tilt = _tilt_uncertainty_deg(res, spread)
     if refined.gps_covariance is not None and len(gcp_s) < 3 and inliers.sum() >= 3:
-        # GPS errors shared along the flight: the independent estimate above is too small
+        # GPS errors shared along the flight: the independent estimate would be too small
         tilt = gls_tilt_uncertainty_deg(
             gps[inliers],
             refined.gps_covariance.subset(inliers),
             sim.apply(cam[inliers]) - gps[inliers],
         )
+    else:
+        tilt = _tilt_uncertainty_deg(res, spread)
     return ControlFit(
         local_from_sfm=sim,
         method=method,

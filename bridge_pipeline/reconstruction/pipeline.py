@@ -49,6 +49,7 @@ from typing import Any
 import pandas as pd
 
 from bridge_pipeline.core.layout import SparseLayout
+from bridge_pipeline.reconstruction import colmap
 from bridge_pipeline.reconstruction.config import SPARSE_PRESETS, SparseConfig
 from bridge_pipeline.reconstruction.errors import ReconstructionError
 from bridge_pipeline.reconstruction.georeferencing import NOT_GEOREFERENCED, georeference_model
@@ -56,7 +57,7 @@ from bridge_pipeline.reconstruction.heights import HeightComparison, compare_hei
 from bridge_pipeline.reconstruction.inputs import capture_order, checked_names, read_inputs
 from bridge_pipeline.reconstruction.mapping import map_model
 from bridge_pipeline.reconstruction.matching import extract_and_match
-from bridge_pipeline.reconstruction.refocus import plan_focal_correction, write_camera
+from bridge_pipeline.reconstruction.refocus import plan_focal_correction
 from bridge_pipeline.reconstruction.result import LeftOutImage, SparseResult, read_sparse_result
 from bridge_pipeline.reconstruction.writing import sparse_result, write_outputs, write_summary
 
@@ -194,7 +195,7 @@ def _heights_and_focal(
         return mapped, geo, heights, correction
     # map again from the same matches with the corrected focal length held fixed
     t = time.perf_counter()
-    write_camera(out.database, correction.camera)
+    colmap.write_camera(out.database, correction.camera)
     try:
         remapped = map_model(
             out,

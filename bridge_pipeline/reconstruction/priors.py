@@ -81,6 +81,8 @@ class CameraPrior:
         ``flight_json`` or ``none`` (see the module docstring).
     detail : str
         What the prior was computed from, for a person.
+    width_px, height_px : int
+        Size of the photo the prior is for (0: not known).
     """
 
     focal_px: float | None
@@ -88,6 +90,8 @@ class CameraPrior:
     cy_px: float
     source: str
     detail: str
+    width_px: int = 0
+    height_px: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -187,15 +191,20 @@ def camera_prior(path: Path) -> CameraPrior:
         xmp = _xmp_fields(im)
     for prior in (_dji_prior(xmp, w, h), _exif_prior(exif, w, h)):
         if prior is not None and 0.3 * max(w, h) <= prior.focal_px <= 5.0 * max(w, h):
-            return prior
-    return CameraPrior(None, w / 2, h / 2, "none", "no focal length in EXIF or XMP")
+            return dataclasses.replace(prior, width_px=w, height_px=h)
+    return CameraPrior(None, w / 2, h / 2, "none", "no focal length in EXIF or XMP", w, h)
 
 
-def prior_params(prior: CameraPrior, model: str, width: int, height: int) -> list[float] | None:
-    """COLMAP parameters of ``model`` that start at ``prior`` (distortion zero), or None
-    without a focal length."""
+def prior_params(
+    prior: CameraPrior, model: str, width: int | None = None, height: int | None = None
+) -> list[float] | None:
+    """COLMAP parameters of ``model`` that start at ``prior`` (distortion zero), for a
+    ``width`` x ``height`` image (default: the prior's photo), or None without a focal
+    length."""
     if prior.focal_px is None:
         return None
+    width = width or prior.width_px
+    height = height or prior.height_px
     cam = pycolmap.Camera.create_from_model_name(1, model, prior.focal_px, width, height)
     cam.principal_point_x, cam.principal_point_y = prior.cx_px, prior.cy_px
     return [float(p) for p in cam.params]

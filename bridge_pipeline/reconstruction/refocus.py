@@ -33,7 +33,7 @@ import pycolmap
 from bridge_pipeline.reconstruction.camera import KnownCamera
 from bridge_pipeline.reconstruction.heights import HeightComparison, nadir_fraction
 
-__all__ = ["FocalCorrection", "plan_focal_correction", "write_camera"]
+__all__ = ["MIN_NADIR_FRACTION", "FocalCorrection", "plan_focal_correction"]
 
 MIN_NADIR_FRACTION = 0.9
 MIN_CORRECTION = 0.01  # below this the heights agree as well as they can be measured
@@ -129,14 +129,3 @@ def plan_focal_correction(
         ),
         **base,
     )
-
-
-def write_camera(db_path, camera: KnownCamera) -> None:
-    """Give every camera of the database ``camera``'s parameters (one-camera models)."""
-    db = pycolmap.Database.open(db_path)
-    try:
-        for cam in db.read_all_cameras():
-            cam.params = list(camera.params)
-            db.update_camera(cam)
-    finally:
-        db.close()

@@ -7,8 +7,6 @@ version over them.
 """
 
 from dagster import (
-    AssetCheckResult,
-    AssetCheckSeverity,
     AssetCheckSpec,
     AssetExecutionContext,
     Failure,
@@ -25,7 +23,7 @@ from bridge_pipeline.orchestration.assets.dense_reconstruction import (
 )
 from bridge_pipeline.orchestration.assets.sparse_reconstruction import sparse_reconstruction
 from bridge_pipeline.orchestration.k8s import stage_op_tags
-from bridge_pipeline.orchestration.metadata import image_md
+from bridge_pipeline.orchestration.metadata import check_result, image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.resources import StoreResource
 from bridge_pipeline.orchestration.versions import code_version
@@ -65,14 +63,7 @@ def georeferenced_cloud(
     except DenseError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     cloud = lay.cloud
-    tilt = assess_record_tilt(read_sparse_result(lay.sparse))
-    check = AssetCheckResult(
-        check_name=tilt.name,
-        passed=tilt.passed,
-        severity=AssetCheckSeverity.ERROR,
-        description=tilt.description,
-        metadata=tilt.metadata,
-    )
+    check = check_result(assess_record_tilt(read_sparse_result(lay.sparse)))
     if result.message:
         context.log.warning(result.message)
     renders = {

@@ -11,8 +11,6 @@ itself (the stale scan reads ``orchestration.previous.PREVIOUS_READS``).
 """
 
 from dagster import (
-    AssetCheckResult,
-    AssetCheckSeverity,
     AssetCheckSpec,
     AssetExecutionContext,
     Config,
@@ -26,7 +24,7 @@ from pydantic import Field
 from bridge_pipeline.core.layout import SparseLayout
 from bridge_pipeline.orchestration.assets.flight_images import flight_images
 from bridge_pipeline.orchestration.k8s import stage_op_tags
-from bridge_pipeline.orchestration.metadata import image_md
+from bridge_pipeline.orchestration.metadata import check_result, image_md
 from bridge_pipeline.orchestration.partitions import inspection_key, inspection_partitions
 from bridge_pipeline.orchestration.presets import preset_with_overrides
 from bridge_pipeline.orchestration.previous import previous_inspection
@@ -148,17 +146,7 @@ def sparse_reconstruction(
     except ReconstructionError as exc:
         raise Failure(str(exc), allow_retries=False) from exc
     folder = lay.sparse
-    checks = [
-        AssetCheckResult(
-            check_name=c.name,
-            passed=c.passed,
-            severity=AssetCheckSeverity.ERROR if c.severity == "ERROR" else AssetCheckSeverity.WARN,
-            description=c.description,
-            metadata=c.metadata,
-        )
-        for c in assess(result)
-        if c.name in _CHECKS
-    ]
+    checks = [check_result(c) for c in assess(result) if c.name in _CHECKS]
     plot = folder.cameras_over_gps
     return MaterializeResult(
         metadata={
